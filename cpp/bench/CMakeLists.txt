@@ -1,0 +1,3 @@
+find_package(benchmark REQUIRED)
+add_executable(pinnpid-bench bench_mlp.cpp)
+target_link_libraries(pinnpid-bench PRIVATE pinnpid::pinnpid pinnpid_project_flags benchmark::benchmark)

@@ -1,0 +1,167 @@
+// The one implementation of MLP evaluation, shared by the fixed-size Mlp and the runtime-sized
+// DynamicMlp. Both classes only own storage and expose it through the accessors below; running
+// the same code on the same numbers makes their results bit-identical by construction (Eigen's
+// fixed-size product selection would otherwise pick coefficient-based products for some layers
+// and GEMV for others, with different rounding).
+//
+// Net provides (matrices column-major with leading dimension = rows):
+//   Scalar, input_size(), output_size(), hidden_layers(), hidden_width(l), l < hidden_layers()
+//   weight_data(l), bias_data(l): layer l = 0..hidden_layers() (the last is the output layer);
+//     weight_data(l) has hidden_width(l) (or output_size()) rows and hidden_width(l-1) (or
+//     input_size()) columns
+//   scaled_input_weight_data(): weight_data(0) diag(input_scale)
+//   input_offset_data(), input_scale_data(), output_offset_data(), output_scale_data()
+// Workspace provides pointers into buffers sized for the net:
+//   scaled_input(), activation(l), derivative(), tangent(slot) with slot 0/1 and stride
+//   tangent_stride() (>= every width), adjoint(slot) with stride adjoint_stride(),
+//   plain_output(), plain_jacobian() (output_size() x input_size()).
+#pragma once
+
+#include <Eigen/Core>
+
+#include "pinnpid/detail/scaled_product.hpp"
+#include "pinnpid/detail/tanh.hpp"
+#include "pinnpid/mlp_common.hpp"
+
+namespace pinnpid {
+namespace detail {
+
+template <typename Scalar>
+using VectorMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+template <typename Scalar>
+using ConstVectorMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+template <typename Scalar>
+using MatrixMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>, 0, Eigen::OuterStride<>>;
+template <typename Scalar>
+using ConstMatrixMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>, 0, Eigen::OuterStride<>>;
+
+// Hidden layers, and with WithTangent the tangents T_l = d h_l / d z (forward mode):
+// T_0 = diag(1 - h_0^2) W_0 diag(input_scale), T_l = diag(1 - h_l^2) W_l T_{l-1}.
+template <bool WithTangent, typename Net, typename Workspace, typename Scalar>
+void propagate_hidden(const Net& net, const Scalar* z, Workspace& ws) noexcept {
+  const Eigen::Index inputs = net.input_size();
+  VectorMap<Scalar>(ws.scaled_input(), inputs) =
+      (ConstVectorMap<Scalar>(z, inputs) - ConstVectorMap<Scalar>(net.input_offset_data(), inputs))
+          .cwiseProduct(ConstVectorMap<Scalar>(net.input_scale_data(), inputs));
+  const Scalar* previous = ws.scaled_input();
+  Eigen::Index previous_width = inputs;
+  const Eigen::Index stride = ws.tangent_stride();
+  for (int l = 0; l < net.hidden_layers(); ++l) {
+    const Eigen::Index width = net.hidden_width(l);
+    Scalar* activation = ws.activation(l);
+    VectorMap<Scalar> h(activation, width);
+    h = ConstVectorMap<Scalar>(net.bias_data(l), width);
+    h.noalias() += ConstMatrixMap<Scalar>(net.weight_data(l), width, previous_width, Eigen::OuterStride<>(width)) *
+                   ConstVectorMap<Scalar>(previous, previous_width);
+    tanh_in_place(activation, width);
+    if (WithTangent) {
+      VectorMap<Scalar> derivative(ws.derivative(), width);
+      derivative = Scalar(1) - h.array().square();
+      Scalar* tangent = ws.tangent(l & 1);
+      if (l == 0) {
+        MatrixMap<Scalar>(tangent, width, inputs, Eigen::OuterStride<>(stride)).noalias() =
+            derivative.asDiagonal() *
+            ConstMatrixMap<Scalar>(net.scaled_input_weight_data(), width, inputs, Eigen::OuterStride<>(width));
+      } else {
+        // Right after the forward step, so W_l is still in L1.
+        scaled_product<Scalar>(width, inputs, previous_width, net.weight_data(l), width, ws.tangent((l - 1) & 1), stride,
+                               ws.derivative(), tangent, stride);
+      }
+    }
+    previous = activation;
+    previous_width = width;
+  }
+}
+
+// y_plain = (W_out h_L + b_out) .* output_scale + output_offset.
+template <typename Net, typename Workspace>
+void compute_plain_output(const Net& net, Workspace& ws) noexcept {
+  using Scalar = typename Net::Scalar;
+  const int last = net.hidden_layers();
+  const Eigen::Index outputs = net.output_size();
+  const Eigen::Index width = net.hidden_width(last - 1);
+  VectorMap<Scalar> plain(ws.plain_output(), outputs);
+  plain = ConstVectorMap<Scalar>(net.bias_data(last), outputs);
+  plain.noalias() += ConstMatrixMap<Scalar>(net.weight_data(last), outputs, width, Eigen::OuterStride<>(outputs)) *
+                     ConstVectorMap<Scalar>(ws.activation(last - 1), width);
+  plain = plain.cwiseProduct(ConstVectorMap<Scalar>(net.output_scale_data(), outputs)) +
+          ConstVectorMap<Scalar>(net.output_offset_data(), outputs);
+}
+
+// d y_plain / dz = diag(output_scale) W_out T_L.
+template <typename Net, typename Workspace>
+void compute_plain_jacobian(const Net& net, Workspace& ws) noexcept {
+  using Scalar = typename Net::Scalar;
+  const int last = net.hidden_layers();
+  const Eigen::Index outputs = net.output_size();
+  scaled_product<Scalar>(outputs, net.input_size(), net.hidden_width(last - 1), net.weight_data(last), outputs,
+                         ws.tangent((last - 1) & 1), ws.tangent_stride(), net.output_scale_data(), ws.plain_jacobian(),
+                         outputs);
+}
+
+// Reverse mode: the transposed adjoint A_l^T = d y_plain / d h_l (width(l) x Out) runs from the
+// output back to the input, A_L^T = diag(1 - h_L^2) W_out^T diag(output_scale),
+// A_{l-1}^T = diag(1 - h_{l-1}^2) W_l^T A_l^T, d y_plain / dz = (W_0 diag(input_scale))^T A_0^T.
+// Needs propagate_hidden first.
+template <typename Net, typename Workspace>
+void compute_plain_jacobian_reverse(const Net& net, Workspace& ws) noexcept {
+  using Scalar = typename Net::Scalar;
+  const int last = net.hidden_layers();
+  const Eigen::Index outputs = net.output_size();
+  const Eigen::Index stride = ws.adjoint_stride();
+  Eigen::Index width = net.hidden_width(last - 1);
+  {
+    VectorMap<Scalar> derivative(ws.derivative(), width);
+    derivative = Scalar(1) - ConstVectorMap<Scalar>(ws.activation(last - 1), width).array().square();
+    MatrixMap<Scalar>(ws.adjoint(0), width, outputs, Eigen::OuterStride<>(stride)).noalias() =
+        derivative.asDiagonal() *
+        ConstMatrixMap<Scalar>(net.weight_data(last), outputs, width, Eigen::OuterStride<>(outputs)).transpose() *
+        ConstVectorMap<Scalar>(net.output_scale_data(), outputs).asDiagonal();
+  }
+  int slot = 0;
+  for (int l = last - 1; l >= 1; --l) {
+    const Eigen::Index previous_width = net.hidden_width(l - 1);
+    VectorMap<Scalar> derivative(ws.derivative(), previous_width);
+    derivative = Scalar(1) - ConstVectorMap<Scalar>(ws.activation(l - 1), previous_width).array().square();
+    scaled_transposed_product<Scalar>(previous_width, outputs, width, net.weight_data(l), width, ws.adjoint(slot), stride,
+                                      ws.derivative(), ws.adjoint(1 - slot), 1, stride);
+    slot = 1 - slot;
+    width = previous_width;
+  }
+  // The In x Out product is the transposed Jacobian: store element (i, j) at J(j, i).
+  scaled_transposed_product<Scalar>(net.input_size(), outputs, width, net.scaled_input_weight_data(), width,
+                                    ws.adjoint(slot), stride, nullptr, ws.plain_jacobian(), outputs, 1);
+}
+
+// y = y_plain, or y = x0 + t y_plain with z = [t, x0, ...].
+template <typename Scalar>
+void apply_output_form(OutputForm form, Eigen::Index inputs, Eigen::Index outputs, const Scalar* z,
+                       const Scalar* plain, Scalar* y) noexcept {
+  VectorMap<Scalar> result(y, outputs);
+  const ConstVectorMap<Scalar> plain_output(plain, outputs);
+  if (form == OutputForm::kInitialStateResidual && inputs >= 1 + outputs) {
+    result = ConstVectorMap<Scalar>(z + 1, outputs) + z[0] * plain_output;
+  } else {
+    result = plain_output;
+  }
+}
+
+// d/dz [x0 + t y_plain] = t d y_plain / dz + [y_plain | I | 0]; J is outputs x inputs with
+// leading dimension `ldj`.
+template <typename Scalar>
+void apply_output_form_jacobian(OutputForm form, Eigen::Index inputs, Eigen::Index outputs, const Scalar* z,
+                                const Scalar* plain, const Scalar* plain_jacobian, Scalar* J,
+                                Eigen::Index ldj) noexcept {
+  MatrixMap<Scalar> result(J, outputs, inputs, Eigen::OuterStride<>(ldj));
+  const ConstMatrixMap<Scalar> plain_map(plain_jacobian, outputs, inputs, Eigen::OuterStride<>(outputs));
+  if (form == OutputForm::kInitialStateResidual && inputs >= 1 + outputs) {
+    result = z[0] * plain_map;
+    result.col(0) += ConstVectorMap<Scalar>(plain, outputs);
+    result.block(0, 1, outputs, outputs).diagonal().array() += Scalar(1);
+  } else {
+    result = plain_map;
+  }
+}
+
+}  // namespace detail
+}  // namespace pinnpid

@@ -1,0 +1,11 @@
+# Compiled parts. The real-time core itself is header-only (cpp/include/pinnpid).
+if(PINNPID_BUILD_PLANTS)
+  add_subdirectory(sim)      # pinnpid::plants: CVODE ground-truth simulator
+endif()
+add_subdirectory(tools)      # pinnpid-weights-to-header and other command-line tools
+if(PINNPID_BUILD_PLANTS)
+  add_subdirectory(demo)     # pinnpid-demo: the main job of tools/demo.sh
+endif()
+if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
+  add_subdirectory(python)   # the pinnpid pybind11 module
+endif()

@@ -1,0 +1,345 @@
+// The pinnpid Python module: the plants (their f, Jacobians and parameters), the CVODE
+// ground-truth simulator and the MLP loader, so that Python training and comparison code uses
+// exactly the C++ physics and never retypes a constant.
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <Eigen/Dense>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "pinnpid/dynamic_mlp.hpp"
+#include "pinnpid/plants/mass_spring_damper.hpp"
+#include "pinnpid/plants/two_link_manipulator.hpp"
+#include "pinnpid/sim/zoh_simulator.hpp"
+#include "pinnpid/weight_file.hpp"
+
+namespace py = pybind11;
+
+namespace {
+
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// A 1-D array is one sample, a 2-D array a batch of rows; everything else is a usage error.
+struct Batch {
+  RowMatrix rows;
+  bool single = false;
+};
+
+Batch as_batch(const Array& a, Eigen::Index width, const char* what) {
+  Batch b;
+  if (a.ndim() == 1) {
+    b.single = true;
+    if (a.shape(0) != width) {
+      throw py::value_error(std::string(what) + ": expected length " + std::to_string(width) +
+                            ", got " + std::to_string(a.shape(0)));
+    }
+    b.rows = Eigen::Map<const RowMatrix>(a.data(), 1, width);
+  } else if (a.ndim() == 2) {
+    if (a.shape(1) != width) {
+      throw py::value_error(std::string(what) + ": expected rows of length " +
+                            std::to_string(width) + ", got " + std::to_string(a.shape(1)));
+    }
+    b.rows = Eigen::Map<const RowMatrix>(a.data(), a.shape(0), width);
+  } else {
+    throw py::value_error(std::string(what) + ": expected a 1-D or 2-D array");
+  }
+  return b;
+}
+
+py::array_t<double> to_numpy(const RowMatrix& m, bool single) {
+  if (single) {
+    py::array_t<double> out(m.cols());
+    std::copy(m.data(), m.data() + m.cols(), out.mutable_data());
+    return out;
+  }
+  py::array_t<double> out({m.rows(), m.cols()});
+  std::copy(m.data(), m.data() + m.size(), out.mutable_data());
+  return out;
+}
+
+// Stack of per-sample matrices: (rows, cols) for one sample, (batch, rows, cols) for a batch.
+template <class PerSample>
+py::array_t<double> stacked(Eigen::Index batch, Eigen::Index rows, Eigen::Index cols, bool single,
+                            PerSample&& per_sample) {
+  std::vector<py::ssize_t> shape;
+  if (!single) shape.push_back(batch);
+  shape.push_back(rows);
+  shape.push_back(cols);
+  py::array_t<double> out(shape);
+  double* dst = out.mutable_data();
+  RowMatrix m(rows, cols);
+  for (Eigen::Index k = 0; k < batch; ++k) {
+    per_sample(k, m);
+    std::copy(m.data(), m.data() + m.size(), dst + k * rows * cols);
+  }
+  return out;
+}
+
+template <int N, class BoxT>
+py::array_t<double> box_to_numpy(const BoxT& box) {
+  // Shape (2, n): row 0 lower, row 1 upper, so that `lo, hi = plant.state_box` unpacks.
+  py::array_t<double> out({2, N});
+  auto r = out.mutable_unchecked<2>();
+  for (int i = 0; i < N; ++i) {
+    r(0, i) = static_cast<double>(box.lower(i));
+    r(1, i) = static_cast<double>(box.upper(i));
+  }
+  return out;
+}
+
+template <class ParamsT>
+py::dict params_to_dict(const ParamsT& p) {
+  py::dict d;
+  for (const auto& [name, value] : p.named_values()) d[py::str(name)] = value;
+  return d;
+}
+
+// Binds f, dfdx, dfdu, boxes and sizes of a plant class; the same code serves both plants.
+template <class Plant, class PyClass>
+void bind_plant_common(PyClass& cls) {
+  static constexpr int n = Plant::kStateSize;
+  static constexpr int m = Plant::kInputSize;
+  using State = typename Plant::State;
+  using Input = typename Plant::Input;
+  cls.def_property_readonly_static("state_size", [](py::object) { return n; })
+      .def_property_readonly_static("input_size", [](py::object) { return m; })
+      .def_property_readonly("name", [](const Plant&) { return std::string(Plant::name()); })
+      .def_property_readonly("state_box", [](const Plant&) { return box_to_numpy<n>(Plant::state_box()); })
+      .def_property_readonly("input_box", [](const Plant&) { return box_to_numpy<m>(Plant::input_box()); })
+      .def_property_readonly("params", [](const Plant& p) { return params_to_dict(p.params()); },
+                             "Every model parameter by name (the values the C++ plant uses).")
+      .def(
+          "f",
+          [](const Plant& p, const Array& x, const Array& u) {
+            Batch xb = as_batch(x, n, "x");
+            Batch ub = as_batch(u, m, "u");
+            if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+            RowMatrix out(xb.rows.rows(), n);
+            for (Eigen::Index k = 0; k < xb.rows.rows(); ++k) {
+              const State xs = xb.rows.row(k).transpose();
+              const Input us = ub.rows.row(k).transpose();
+              out.row(k) = p.f(xs, us).transpose();
+            }
+            return to_numpy(out, xb.single);
+          },
+          py::arg("x"), py::arg("u"), "dx/dt = f(x, u); x, u one sample (1-D) or rows of a batch (2-D).")
+      .def(
+          "dfdx",
+          [](const Plant& p, const Array& x, const Array& u) {
+            Batch xb = as_batch(x, n, "x");
+            Batch ub = as_batch(u, m, "u");
+            if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+            return stacked(xb.rows.rows(), n, n, xb.single, [&](Eigen::Index k, RowMatrix& J) {
+              J = p.dfdx(State(xb.rows.row(k).transpose()), Input(ub.rows.row(k).transpose()));
+            });
+          },
+          py::arg("x"), py::arg("u"))
+      .def(
+          "dfdu",
+          [](const Plant& p, const Array& x, const Array& u) {
+            Batch xb = as_batch(x, n, "x");
+            Batch ub = as_batch(u, m, "u");
+            if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+            return stacked(xb.rows.rows(), n, m, xb.single, [&](Eigen::Index k, RowMatrix& J) {
+              J = p.dfdu(State(xb.rows.row(k).transpose()), Input(ub.rows.row(k).transpose()));
+            });
+          },
+          py::arg("x"), py::arg("u"));
+}
+
+pinnpid::SimulatorSettings make_settings(double rtol, double atol) {
+  pinnpid::SimulatorSettings s;
+  s.rtol = rtol;
+  s.atol = atol;
+  return s;
+}
+
+std::vector<double> as_times(const Array& times) {
+  if (times.ndim() != 1) throw py::value_error("times: expected a 1-D array");
+  return std::vector<double>(times.data(), times.data() + times.shape(0));
+}
+
+// Dispatches a Python plant object to the C++ simulator of its type.
+template <class Fn>
+auto with_plant(const py::object& plant, Fn&& fn) {
+  if (py::isinstance<pinnpid::MassSpringDamper<double>>(plant)) {
+    return fn(plant.cast<const pinnpid::MassSpringDamper<double>&>());
+  }
+  if (py::isinstance<pinnpid::TwoLinkManipulator<double>>(plant)) {
+    return fn(plant.cast<const pinnpid::TwoLinkManipulator<double>&>());
+  }
+  throw py::type_error("plant: expected pinnpid.MassSpringDamper or pinnpid.TwoLinkManipulator");
+}
+
+Eigen::VectorXd as_vector(const Array& a, Eigen::Index size, const char* what) {
+  if (a.ndim() != 1 || a.shape(0) != size) {
+    throw py::value_error(std::string(what) + ": expected a 1-D array of length " + std::to_string(size));
+  }
+  return Eigen::Map<const Eigen::VectorXd>(a.data(), size);
+}
+
+// The loaded runtime MLP together with the metadata of its weight file.
+struct LoadedMlp {
+  pinnpid::MlpWeights weights;
+  pinnpid::DynamicMlp<double> net;
+};
+
+}  // namespace
+
+PYBIND11_MODULE(pinnpid, mod) {
+  mod.doc() = "pinnpid: plants, CVODE ground truth and the PINN MLP of the pinnpid C++ core";
+
+  py::register_exception<pinnpid::SimulationError>(mod, "SimulationError", PyExc_RuntimeError);
+  py::register_exception<pinnpid::WeightFileError>(mod, "WeightFileError", PyExc_ValueError);
+
+  using Msd = pinnpid::MassSpringDamper<double>;
+  py::class_<Msd> msd(mod, "MassSpringDamper",
+                      "Mass-spring-damper M zdd + D zd + K z = u; state [z, zd], input [u].");
+  msd.def(py::init([](double M, double D, double K) {
+            pinnpid::MassSpringDamperParams p;
+            p.mass = M;
+            p.damping = D;
+            p.stiffness = K;
+            return Msd(p);
+          }),
+          py::arg("M") = pinnpid::MassSpringDamperParams{}.mass,
+          py::arg("D") = pinnpid::MassSpringDamperParams{}.damping,
+          py::arg("K") = pinnpid::MassSpringDamperParams{}.stiffness);
+  bind_plant_common<Msd>(msd);
+
+  using Arm = pinnpid::TwoLinkManipulator<double>;
+  py::class_<Arm> arm(mod, "TwoLinkManipulator",
+                      "2-DOF manipulator of NKFB22; state [alpha, beta, dalpha, dbeta], input [u1, u2].");
+  arm.def(py::init([](bool friction) {
+            return Arm(friction ? pinnpid::TwoLinkManipulatorParams{}
+                                : pinnpid::TwoLinkManipulatorParams::without_friction());
+          }),
+          py::arg("friction") = true)
+      .def(
+          "energy",
+          [](const Arm& p, const Array& x) {
+            return p.energy(Arm::State(as_vector(x, Arm::kStateSize, "x")));
+          },
+          py::arg("x"), "Kinetic plus potential energy (conserved without friction and input).");
+  bind_plant_common<Arm>(arm);
+
+  mod.def(
+      "simulate_zoh",
+      [](const py::object& plant, const Array& x0, const Array& u, const Array& times, double rtol,
+         double atol) {
+        return with_plant(plant, [&](const auto& p) {
+          pinnpid::ZohSimulator sim(p, make_settings(rtol, atol));
+          const Eigen::VectorXd x = as_vector(x0, sim.state_size(), "x0");
+          const Eigen::VectorXd uu = as_vector(u, sim.input_size(), "u");
+          const std::vector<double> t = as_times(times);
+          RowMatrix out;
+          {
+            py::gil_scoped_release release;
+            out = sim.simulate(x, uu, t);
+          }
+          return to_numpy(out, false);
+        });
+      },
+      py::arg("plant"), py::arg("x0"), py::arg("u"), py::arg("times"), py::arg("rtol") = 1e-10,
+      py::arg("atol") = 1e-12,
+      "CVODE state at each time of `times` (s from the interval start, increasing, >= 0) with u "
+      "held: array (len(times), n).");
+
+  mod.def(
+      "simulate_zoh_batch",
+      [](const py::object& plant, const Array& x0, const Array& u, const Array& t, double rtol,
+         double atol) {
+        return with_plant(plant, [&](const auto& p) {
+          pinnpid::ZohSimulator sim(p, make_settings(rtol, atol));
+          const Batch xb = as_batch(x0, sim.state_size(), "x0");
+          const Batch ub = as_batch(u, sim.input_size(), "u");
+          const std::vector<double> ts = as_times(t);
+          const Eigen::Index count = xb.rows.rows();
+          if (ub.rows.rows() != count || static_cast<Eigen::Index>(ts.size()) != count) {
+            throw py::value_error("x0, u, t: batch sizes differ");
+          }
+          RowMatrix out(count, sim.state_size());
+          {
+            py::gil_scoped_release release;
+            for (Eigen::Index k = 0; k < count; ++k) {
+              out.row(k) = sim.advance(xb.rows.row(k).transpose(), ub.rows.row(k).transpose(), ts[k])
+                               .transpose();
+            }
+          }
+          return to_numpy(out, false);
+        });
+      },
+      py::arg("plant"), py::arg("x0"), py::arg("u"), py::arg("t"), py::arg("rtol") = 1e-10,
+      py::arg("atol") = 1e-12,
+      "State of each sample k at its own time t[k] from x0[k] with u[k] held: array (N, n).");
+
+  py::class_<LoadedMlp>(mod, "Mlp", "A PINN weight file loaded into the runtime-sized C++ MLP.")
+      .def_static(
+          "load",
+          [](const std::string& path) {
+            pinnpid::MlpWeights w = pinnpid::read_weight_file(path);
+            auto net = pinnpid::DynamicMlp<double>::from_weights(w);
+            return LoadedMlp{std::move(w), std::move(net)};
+          },
+          py::arg("path"), "Load and verify (checksum, shapes, embedded test vector) a .pinn file.")
+      .def_property_readonly("input_size", [](const LoadedMlp& m) { return m.net.input_size(); })
+      .def_property_readonly("output_size", [](const LoadedMlp& m) { return m.net.output_size(); })
+      .def_property_readonly("dt", [](const LoadedMlp& m) { return m.weights.dt; })
+      .def_property_readonly("t_max", [](const LoadedMlp& m) { return m.weights.t_max; })
+      .def_property_readonly("plant", [](const LoadedMlp& m) { return m.weights.plant; })
+      .def_property_readonly("state_box",
+                             [](const LoadedMlp& m) {
+                               py::array_t<double> out({std::size_t{2}, m.weights.state_lower.size()});
+                               auto r = out.mutable_unchecked<2>();
+                               for (std::size_t i = 0; i < m.weights.state_lower.size(); ++i) {
+                                 r(0, i) = m.weights.state_lower[i];
+                                 r(1, i) = m.weights.state_upper[i];
+                               }
+                               return out;
+                             })
+      .def_property_readonly("input_box",
+                             [](const LoadedMlp& m) {
+                               py::array_t<double> out({std::size_t{2}, m.weights.input_lower.size()});
+                               auto r = out.mutable_unchecked<2>();
+                               for (std::size_t i = 0; i < m.weights.input_lower.size(); ++i) {
+                                 r(0, i) = m.weights.input_lower[i];
+                                 r(1, i) = m.weights.input_upper[i];
+                               }
+                               return out;
+                             })
+      .def(
+          "forward",
+          [](const LoadedMlp& m, const Array& z) {
+            const Batch zb = as_batch(z, m.net.input_size(), "z");
+            RowMatrix out(zb.rows.rows(), m.net.output_size());
+            auto ws = m.net.make_workspace();
+            Eigen::VectorXd y(m.net.output_size());
+            for (Eigen::Index k = 0; k < zb.rows.rows(); ++k) {
+              const Eigen::VectorXd zk = zb.rows.row(k).transpose();
+              m.net.forward(zk, y, ws);
+              out.row(k) = y.transpose();
+            }
+            return to_numpy(out, zb.single);
+          },
+          py::arg("z"), "phi(z) for z = [t, x..., u...] (1-D) or rows of a batch (2-D).")
+      .def(
+          "jacobian",
+          [](const LoadedMlp& m, const Array& z) {
+            const Batch zb = as_batch(z, m.net.input_size(), "z");
+            auto ws = m.net.make_workspace();
+            Eigen::MatrixXd J(m.net.output_size(), m.net.input_size());
+            return stacked(zb.rows.rows(), m.net.output_size(), m.net.input_size(), zb.single,
+                           [&](Eigen::Index k, RowMatrix& out) {
+                             const Eigen::VectorXd zk = zb.rows.row(k).transpose();
+                             m.net.jacobian(zk, J, ws);
+                             out = J;
+                           });
+          },
+          py::arg("z"), "d phi / d z: (out, in) for one sample, (batch, out, in) for a batch.");
+}

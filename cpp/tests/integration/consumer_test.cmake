@@ -1,0 +1,21 @@
+# ctest script: install the built project into a scratch prefix, build cpp/examples/consumer
+# against the installed package only, and run it. Fails if any step fails.
+foreach(var BUILD_DIR SOURCE_DIR WORK_DIR MODEL GENERATOR)
+  if(NOT DEFINED ${var})
+    message(FATAL_ERROR "consumer_test.cmake: -D${var}= missing")
+  endif()
+endforeach()
+file(REMOVE_RECURSE "${WORK_DIR}")
+set(prefix "${WORK_DIR}/prefix")
+function(run step)
+  execute_process(COMMAND ${ARGN} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  message("${out}")
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "consumer test: ${step} failed (${rc}):\n${err}")
+  endif()
+endfunction()
+run(install ${CMAKE_COMMAND} --install "${BUILD_DIR}" --prefix "${prefix}")
+run(configure ${CMAKE_COMMAND} -S "${SOURCE_DIR}/cpp/examples/consumer" -B "${WORK_DIR}/build"
+    -G "${GENERATOR}" -DCMAKE_BUILD_TYPE=Release "-DCMAKE_PREFIX_PATH=${prefix}")
+run(build ${CMAKE_COMMAND} --build "${WORK_DIR}/build")
+run(run "${WORK_DIR}/build/consumer" "${MODEL}")

@@ -1,0 +1,46 @@
+"""Command line: `.venv/bin/python -m train --system manipulator --out models/manipulator.pinn`.
+
+Every TrainConfig field is a flag (`--adam-iters 20000`, `--dtype float32`, ...); `--resume`
+continues a killed run from its checkpoint in the run directory. Runs unchanged under
+`torchrun --nproc_per_node=N -m train ...`.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from typing import Sequence
+
+from .config import TrainConfig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m train", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(TrainConfig):
+        if f.name == "extra":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        required = f.default is dataclasses.MISSING
+        kind = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+        parser.add_argument(flag, dest=f.name, type=kind, required=required,
+                            default=None if required else f.default,
+                            help=None if required else f"default: {f.default!r}")
+    parser.add_argument("--resume", action="store_true", help="continue from the run directory's checkpoint")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if f.name != "extra"}
+    cfg = TrainConfig(**values)
+    from .export import export_model
+    from .trainer import Trainer
+
+    trainer = Trainer(cfg, resume=args.resume)
+    trainer.run(progress_bar=not args.no_progress and sys.stderr.isatty())
+    if trainer.rank == 0:
+        report = export_model(trainer)
+        print(f"wrote {cfg.out} and {report}")
+    return 0

@@ -1,0 +1,48 @@
+"""Training settings: one dataclass, every default documented, the paper's values where it has one."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class TrainConfig:
+    system: str                      # "msd" or "manipulator"
+    out: str                         # weight file to write (report goes beside it as .json)
+    run_dir: str = ""                # checkpoints and logs; default: <out without suffix>.run/
+    seed: int = 0
+    dtype: str = "float64"           # "float64" or "float32" for training (export is float64)
+    threads: int = 0                 # torch intra-op threads; 0 = all cores
+    # Architecture (paper: msd 4 -> 32x3 -> 2, manipulator 7 -> 64x4 -> 4).
+    hidden: int = 0                  # 0 = the paper's size for the system
+    layers: int = 0
+    output_form: str = "initial_state_residual"  # or "plain" (the paper's form)
+    dt: float = 0.2                  # control interval dT
+    t_max: float = 0.25              # dT + eps, the trained time range
+    # Data (paper: N_data 2e4, N_phys 1e5, LHS, data regenerated once mid-training).
+    n_data: int = 20000
+    n_phys: int = 100000
+    regenerate_every: int = 0        # iterations between new D_data / D_phys draws; 0 = never
+    fresh_phys_batch: int = 4096     # Adam: fresh uniform collocation points per step (0 = use the LHS pool)
+    data_batch: int = 4096           # Adam: data rows per step (0 = all)
+    lam: float = 1.0                 # L = L_data + lam * L_phys
+    loss_weighting: str = "scaled"   # "scaled": residuals divided by the output scale; "none": the paper's
+    # Optimisers (paper: L-BFGS only, 8e5 iterations for the manipulator).
+    adam_iters: int = 20000
+    adam_lr: float = 2e-3
+    adam_lr_final: float = 2e-5      # exponential decay from adam_lr to this over adam_iters
+    lbfgs_iters: int = 0
+    lbfgs_history: int = 50
+    lbfgs_points: int = 20000        # physics points of the full-batch L-BFGS phase (subset of the pool)
+    # Bookkeeping.
+    validate_every: int = 500
+    checkpoint_every: int = 500
+    max_minutes: float = 0.0         # stop both phases after this wall time (0 = no limit)
+    validation_trajectories: int = 6
+    validation_intervals: int = 20
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PAPER_ARCHITECTURE = {"msd": (32, 3), "manipulator": (64, 4)}

@@ -1,0 +1,51 @@
+"""Accuracy of a transition-map model against CVODE trajectories.
+
+Both metrics are mean absolute errors per state coordinate over every sample of every interval:
+- per-interval: each interval starts from the *true* state, phi(t_j, x_k, u_k) vs x(t_j);
+- self-loop: the model feeds itself, x^_{k+1} = phi(dt, x^_k, u_k) from x^_0 = x_0 (the rollout
+  the controller does over its horizon), phi(t_j, x^_k, u_k) vs x(t_j).
+`predict` maps rows z = [t, x0, u] (2-D float64 array) to states (2-D array): the torch model
+during training, the C++ MLP (`pinnpid.Mlp.forward`) for the reported numbers.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from .data import Trajectory
+
+Predictor = Callable[[np.ndarray], np.ndarray]
+
+
+def _rows(times: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    s = len(times)
+    return np.hstack([times[:, None], np.tile(x, (s, 1)), np.tile(u, (s, 1))])
+
+
+def per_interval_mae(predict: Predictor, traj: Trajectory) -> np.ndarray:
+    z = np.vstack([_rows(traj.sample_times, x, u) for x, u in zip(traj.x_start, traj.inputs)])
+    pred = predict(z).reshape(traj.states.shape)
+    return np.mean(np.abs(pred - traj.states), axis=(0, 1))
+
+
+def self_loop(predict: Predictor, traj: Trajectory) -> np.ndarray:
+    """Predicted states (K, S, n) of the self-loop rollout."""
+    x = traj.x_start[0].copy()
+    out = []
+    for u in traj.inputs:
+        xs = predict(_rows(traj.sample_times, x, u))
+        out.append(xs)
+        x = xs[-1]  # the last sample time is dt
+    return np.array(out)
+
+
+def self_loop_mae(predict: Predictor, traj: Trajectory) -> np.ndarray:
+    return np.mean(np.abs(self_loop(predict, traj) - traj.states), axis=(0, 1))
+
+
+def summarize(predict: Predictor, trajectories: list[Trajectory]) -> dict[str, list[float]]:
+    """Per-coordinate MAEs, averaged over trajectories."""
+    per = np.mean([per_interval_mae(predict, t) for t in trajectories], axis=0)
+    loop = np.mean([self_loop_mae(predict, t) for t in trajectories], axis=0)
+    return {"per_interval_mae": per.tolist(), "self_loop_mae": loop.tolist()}

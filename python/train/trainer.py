@@ -1,0 +1,318 @@
+"""The training loop: Adam then L-BFGS on L_data + lambda L_phys, validated and checkpointed.
+
+Runs as one process or under `torchrun --nproc_per_node=N` (DistributedDataParallel, gloo on
+CPU, nccl on GPU). Every rank builds the same data set from the same seed and trains on its own
+shard; DDP averages gradients, and the L-BFGS closure all-reduces the loss as well, so every
+rank takes the same steps and ends with identical weights. Rank 0 validates, checkpoints and
+exports.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+import pinnpid
+
+from . import data as data_mod
+from . import metrics, sampling
+from .config import PAPER_ARCHITECTURE, TrainConfig
+from .model import INITIAL_STATE_RESIDUAL, Architecture, PinnMlp, Scaling
+from .physics import torch_dynamics
+
+
+def make_plant(system: str):
+    if system == "msd":
+        return pinnpid.MassSpringDamper()
+    if system == "manipulator":
+        return pinnpid.TwoLinkManipulator()
+    raise ValueError(f"unknown system {system!r} (expected 'msd' or 'manipulator')")
+
+
+@dataclass
+class Progress:
+    """Everything a resumed run needs besides the model and optimiser states."""
+
+    phase: str = "adam"              # "adam", "lbfgs", "done"
+    iteration: int = 0               # within the phase
+    total_iterations: int = 0
+    generation: int = 0              # how many times D_data / D_phys were drawn
+    elapsed_s: float = 0.0
+    best_metric: float = math.inf
+    best_iteration: int = -1
+    history: list = field(default_factory=list)
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, resume: bool = False) -> None:
+        self.cfg = cfg
+        self.distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+        if self.distributed and not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        self.rank = dist.get_rank() if self.distributed else 0
+        self.world = dist.get_world_size() if self.distributed else 1
+        self.device = torch.device(f"cuda:{self.rank % torch.cuda.device_count()}"
+                                   if torch.cuda.is_available() else "cpu")
+        torch.set_num_threads(cfg.threads if cfg.threads > 0 else max(1, (os.cpu_count() or 1) // self.world))
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        self.dtype = {"float64": torch.float64, "float32": torch.float32}[cfg.dtype]
+
+        self.out = Path(cfg.out)
+        self.run_dir = Path(cfg.run_dir) if cfg.run_dir else self.out.with_suffix(".run")
+        self.checkpoint_path = self.run_dir / "checkpoint.pt"
+
+        self.plant = make_plant(cfg.system)
+        self.f = torch_dynamics(self.plant)
+        lo, hi = self.plant.state_box
+        ulo, uhi = self.plant.input_box
+        self.box = sampling.SampleBox(cfg.t_max, lo, hi, ulo, uhi)
+        self.n = self.plant.state_size
+        hidden, layers = PAPER_ARCHITECTURE[cfg.system]
+        self.arch = Architecture(1 + self.n + self.plant.input_size, cfg.hidden or hidden,
+                                 cfg.layers or layers, self.n, cfg.output_form)
+
+        self.progress = Progress()
+        self.rng = np.random.default_rng([cfg.seed, self.rank])
+        self.validation = data_mod.validation_trajectories(
+            self.plant, self.box, cfg.dt, cfg.validation_trajectories, cfg.validation_intervals,
+            seed=cfg.seed + 7919)
+        state = None
+        if resume and self.checkpoint_path.exists():
+            state = torch.load(self.checkpoint_path, weights_only=False)
+            self.progress = state["progress"]
+            self.rng.bit_generator.state = state["rng"][self.rank] if self.rank < len(state["rng"]) else state["rng"][0]
+            self._set_data(state["data_z"], state["data_x"], state["phys_pool"])
+            scaling = state["scaling"]
+        else:
+            z, x, pool = self._draw(0)
+            self._set_data(z, x, pool)
+            scaling = self._scaling_from_data(z, x)
+        self.scaling = scaling
+        self.model = PinnMlp(self.arch, scaling, self.dtype, seed=cfg.seed).to(self.device)
+        if state is not None:
+            self.model.load_state_dict(state["model"])
+        self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+        if state is not None and state.get("best_state") is not None:
+            self.best_state = state["best_state"]
+        self.ddp = (torch.nn.parallel.DistributedDataParallel(self.model) if self.distributed
+                    else self.model)
+        self.optimizer = self._make_optimizer(self.progress.phase)
+        if state is not None and state.get("optimizer") is not None and self.progress.phase != "done":
+            self.optimizer.load_state_dict(state["optimizer"])
+        w = np.ones(self.n) if cfg.loss_weighting == "none" else 1.0 / scaling.output_scale
+        self.phys_weight = torch.as_tensor(w, dtype=self.dtype, device=self.device)
+        dw = np.ones(self.n) if cfg.loss_weighting == "none" else 1.0 / (scaling.output_scale * cfg.t_max)
+        self.data_weight = torch.as_tensor(dw, dtype=self.dtype, device=self.device)
+
+    # --- data ------------------------------------------------------------------------------
+    def _draw(self, generation: int):
+        seed = self.cfg.seed * 1000 + generation
+        z, x = data_mod.make_data_set(self.plant, self.box, self.cfg.n_data, seed)
+        pool = sampling.latin_hypercube(self.box, self.cfg.n_phys, seed + 500)
+        return z, x, pool
+
+    def _set_data(self, z: np.ndarray, x: np.ndarray, pool: np.ndarray) -> None:
+        self.data_z_all, self.data_x_all, self.phys_pool_all = z, x, pool
+        as_t = lambda a: torch.as_tensor(a[self.rank::self.world], dtype=self.dtype, device=self.device)
+        self.data_z, self.data_x, self.phys_pool = as_t(z), as_t(x), as_t(pool)
+
+    def _scaling_from_data(self, z: np.ndarray, x: np.ndarray) -> Scaling:
+        t = z[:, :1]
+        x0 = z[:, 1:1 + self.n]
+        target = (x - x0) / t if self.arch.output_form == INITIAL_STATE_RESIDUAL else x
+        return Scaling.from_boxes(self.cfg.t_max, self.box.state_lower, self.box.state_upper,
+                                  self.box.input_lower, self.box.input_upper,
+                                  output_offset=target.mean(axis=0),
+                                  output_scale=np.maximum(target.std(axis=0), 1e-6))
+
+    # --- loss ------------------------------------------------------------------------------
+    def _loss(self, z_data: torch.Tensor, x_data: torch.Tensor, z_phys: torch.Tensor):
+        nd = z_data.shape[0]
+        y, dy = self.ddp(torch.cat([z_data, z_phys]), with_time_derivative=True)
+        data_res = (y[:nd] - x_data) * self.data_weight
+        l_data = (data_res * data_res).sum(dim=1).mean()
+        u = z_phys[:, 1 + self.n:]
+        phys_res = (dy[nd:] - self.f(y[nd:], u)) * self.phys_weight
+        l_phys = (phys_res * phys_res).sum(dim=1).mean()
+        return l_data + self.cfg.lam * l_phys, l_data, l_phys
+
+    def _adam_batch(self):
+        cfg = self.cfg
+        if cfg.data_batch > 0:
+            idx = self.rng.integers(0, self.data_z.shape[0], max(1, cfg.data_batch // self.world))
+            idx_t = torch.as_tensor(idx, device=self.device)
+            zd, xd = self.data_z[idx_t], self.data_x[idx_t]
+        else:
+            zd, xd = self.data_z, self.data_x
+        if cfg.fresh_phys_batch > 0:
+            zp = torch.as_tensor(sampling.uniform(self.box, max(1, cfg.fresh_phys_batch // self.world), self.rng),
+                                 dtype=self.dtype, device=self.device)
+        else:
+            zp = self.phys_pool
+        return zd, xd, zp
+
+    # --- optimisers ------------------------------------------------------------------------
+    def _make_optimizer(self, phase: str):
+        if phase == "lbfgs":
+            return torch.optim.LBFGS(self.model.parameters(), lr=1.0, max_iter=1,
+                                     history_size=self.cfg.lbfgs_history, tolerance_grad=0.0,
+                                     tolerance_change=0.0, line_search_fn="strong_wolfe")
+        return torch.optim.Adam(self.model.parameters(), lr=self.cfg.adam_lr)
+
+    def _adam_lr(self, it: int) -> float:
+        cfg = self.cfg
+        frac = min(1.0, it / max(1, cfg.adam_iters))
+        return cfg.adam_lr * (cfg.adam_lr_final / cfg.adam_lr) ** frac
+
+    # --- validation, checkpoints -----------------------------------------------------------
+    def predictor(self):
+        model = self.model
+
+        def predict(z: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return model(torch.as_tensor(z, dtype=self.dtype, device=self.device)).cpu().double().numpy()
+        return predict
+
+    def validate(self) -> dict:
+        summary = metrics.summarize(self.predictor(), self.validation)
+        positions = self.n // 2
+        # Model selection on the held-out trajectories' position errors (never the test set).
+        summary["selection_metric"] = float(np.sum(summary["per_interval_mae"][:positions])
+                                            + np.sum(summary["self_loop_mae"][:positions]))
+        return summary
+
+    def _checkpoint(self) -> None:
+        if self.rank != 0:
+            return
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        rng_states = [self.rng.bit_generator.state]
+        if self.distributed:
+            gathered = [None] * self.world
+            dist.all_gather_object(gathered, self.rng.bit_generator.state)
+            rng_states = gathered
+        state = {"progress": self.progress, "model": self.model.state_dict(),
+                 "optimizer": self.optimizer.state_dict(), "best_state": self.best_state,
+                 "rng": rng_states, "data_z": self.data_z_all, "data_x": self.data_x_all,
+                 "phys_pool": self.phys_pool_all, "scaling": self.scaling, "config": self.cfg.to_dict()}
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, self.checkpoint_path)
+
+    def _gather_rng_for_checkpoint(self) -> None:
+        # all_gather_object is collective: every rank must enter it together.
+        if self.distributed and self.rank != 0:
+            gathered = [None] * self.world
+            dist.all_gather_object(gathered, self.rng.bit_generator.state)
+
+    def _maybe_validate_and_checkpoint(self, loss: float, l_data: float, l_phys: float, force: bool = False) -> None:
+        p = self.progress
+        cfg = self.cfg
+        already = bool(p.history) and p.history[-1]["total"] == p.total_iterations
+        if (force or p.total_iterations % cfg.validate_every == 0) and not already:
+            if self.rank == 0:
+                v = self.validate()
+                entry = {"phase": p.phase, "iteration": p.iteration, "total": p.total_iterations,
+                         "elapsed_s": round(p.elapsed_s, 1), "loss": loss, "l_data": l_data,
+                         "l_phys": l_phys, **v}
+                p.history.append(entry)
+                if v["selection_metric"] < p.best_metric:
+                    p.best_metric = v["selection_metric"]
+                    p.best_iteration = p.total_iterations
+                    self.best_state = {k: t.detach().clone() for k, t in self.model.state_dict().items()}
+                with open(self.run_dir / "history.jsonl", "a", encoding="utf-8") as fh:
+                    fh.write(json.dumps(entry) + "\n")
+        if force or p.total_iterations % cfg.checkpoint_every == 0:
+            if self.rank == 0:
+                self._checkpoint()
+            else:
+                self._gather_rng_for_checkpoint()
+
+    def _out_of_time(self, started: float) -> bool:
+        if self.cfg.max_minutes <= 0:
+            return False
+        elapsed = self.progress.elapsed_s + (time.monotonic() - started)
+        flag = torch.tensor([1.0 if elapsed > 60.0 * self.cfg.max_minutes else 0.0])
+        if self.distributed:
+            dist.all_reduce(flag)  # every rank stops on the same iteration
+        return bool(flag.item() > 0)
+
+    # --- main loop -------------------------------------------------------------------------
+    def run(self, progress_bar: bool = True) -> Path:
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        p = self.progress
+        if self.rank == 0:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        started = time.monotonic()
+        total = cfg.adam_iters + cfg.lbfgs_iters
+        bar = tqdm(total=total, initial=p.total_iterations, disable=not progress_bar or self.rank != 0,
+                   mininterval=5.0, dynamic_ncols=True)
+        last = (math.nan, math.nan, math.nan)
+        if p.total_iterations == 0 and not p.history:
+            self._maybe_validate_and_checkpoint(*last, force=True)  # the untrained baseline
+        while p.phase != "done":
+            if p.phase == "adam" and p.iteration >= cfg.adam_iters:
+                p.phase, p.iteration = "lbfgs", 0
+                self.optimizer = self._make_optimizer("lbfgs")
+                continue
+            if p.phase == "lbfgs" and p.iteration >= cfg.lbfgs_iters:
+                p.phase = "done"
+                break
+            if self._out_of_time(started):
+                break
+            if cfg.regenerate_every > 0 and p.total_iterations > 0 and p.total_iterations % cfg.regenerate_every == 0 \
+                    and p.generation < p.total_iterations // cfg.regenerate_every:
+                p.generation += 1
+                self._set_data(*self._draw(p.generation))
+            if p.phase == "adam":
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self._adam_lr(p.iteration)
+                zd, xd, zp = self._adam_batch()
+                self.optimizer.zero_grad(set_to_none=True)
+                loss, l_data, l_phys = self._loss(zd, xd, zp)
+                loss.backward()
+                self.optimizer.step()
+                last = (loss.item(), l_data.item(), l_phys.item())
+            else:
+                zp = self.phys_pool[: max(1, cfg.lbfgs_points // self.world)]
+
+                def closure():
+                    self.optimizer.zero_grad(set_to_none=True)
+                    loss_, l_data_, l_phys_ = self._loss(self.data_z, self.data_x, zp)
+                    loss_.backward()
+                    parts = torch.stack([loss_.detach(), l_data_.detach(), l_phys_.detach()])
+                    if self.distributed:
+                        dist.all_reduce(parts)
+                        parts /= self.world
+                    closure.parts = parts
+                    return parts[0]
+
+                self.optimizer.step(closure)
+                last = tuple(float(v) for v in closure.parts)
+            p.iteration += 1
+            p.total_iterations += 1
+            bar.update(1)
+            if p.total_iterations % 50 == 0:
+                bar.set_postfix(phase=p.phase, loss=f"{last[0]:.3e}", data=f"{last[1]:.2e}", phys=f"{last[2]:.2e}")
+            p.elapsed_s += time.monotonic() - started
+            started = time.monotonic()
+            self._maybe_validate_and_checkpoint(*last)
+        bar.close()
+        p.elapsed_s += time.monotonic() - started
+        self._maybe_validate_and_checkpoint(*last, force=True)
+        self.final_losses = {"loss": last[0], "l_data": last[1], "l_phys": last[2]}
+        return self.out
+
+    def hardware(self) -> dict:
+        return {"machine": platform.machine(), "processor": platform.processor() or platform.machine(),
+                "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                "world_size": self.world, "device": str(self.device), "torch": torch.__version__}
