@@ -33,6 +33,12 @@ target_include_directories(pinnpid INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(pinnpid INTERFACE Eigen3::Eigen)
+# One Eigen heap ABI for every binary that uses pinnpid, whatever its -march: built with AVX
+# Eigen aligns heap blocks to 32 bytes and frees them accordingly, built without it assumes
+# malloc's 16 and calls plain free(). pinnpid::plants returns Eigen::VectorXd / MatrixXd across
+# the library boundary, so a consumer with other ISA flags would corrupt the heap. Pinning the
+# bound makes the alignment the same everywhere (it costs padding only).
+target_compile_definitions(pinnpid INTERFACE EIGEN_MAX_ALIGN_BYTES=32)
 target_compile_features(pinnpid INTERFACE cxx_std_17)
 
 if(PINNPID_BUILD_PLANTS)

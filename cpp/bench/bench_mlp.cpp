@@ -15,6 +15,7 @@
 #include <cstdlib>
 #include <map>
 #include <random>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -175,18 +176,25 @@ void BM_EigenGemm(benchmark::State& state) {
   set_flops(state, 2.0 * kGemmSize * kGemmSize * kGemmSize);
 }
 
-BENCHMARK(BM_EigenGemm<double>)->Name("gemm512/double")->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_EigenGemm<float>)->Name("gemm512/float")->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_FixedMlp<double, Kernel::kForward>)->Name("mlp7-64x4-4/fixed/double/forward");
-BENCHMARK(BM_FixedMlp<double, Kernel::kForwardJacobian>)->Name("mlp7-64x4-4/fixed/double/forward_jacobian");
-BENCHMARK(BM_FixedMlp<double, Kernel::kForwardJacobianReverse>)->Name("mlp7-64x4-4/fixed/double/forward_jacobian_reverse");
-BENCHMARK(BM_FixedMlp<float, Kernel::kForward>)->Name("mlp7-64x4-4/fixed/float/forward");
-BENCHMARK(BM_FixedMlp<float, Kernel::kForwardJacobian>)->Name("mlp7-64x4-4/fixed/float/forward_jacobian");
-BENCHMARK(BM_FixedMlp<float, Kernel::kForwardJacobianReverse>)->Name("mlp7-64x4-4/fixed/float/forward_jacobian_reverse");
-BENCHMARK(BM_DynamicMlp<double, Kernel::kForward>)->Name("mlp7-64x4-4/dynamic/double/forward");
-BENCHMARK(BM_DynamicMlp<double, Kernel::kForwardJacobian>)->Name("mlp7-64x4-4/dynamic/double/forward_jacobian");
-BENCHMARK(BM_DynamicMlp<float, Kernel::kForward>)->Name("mlp7-64x4-4/dynamic/float/forward");
-BENCHMARK(BM_DynamicMlp<float, Kernel::kForwardJacobian>)->Name("mlp7-64x4-4/dynamic/float/forward_jacobian");
+// Five repetitions each, summarised by their median: the machine is shared, and single runs
+// vary by tens of percent.
+#define PINNPID_BENCHMARK(function, name) \
+  BENCHMARK(function)->Name(name)->Repetitions(5)->ReportAggregatesOnly(true)
+
+PINNPID_BENCHMARK(BM_EigenGemm<double>, "gemm512/double")->Unit(benchmark::kMillisecond);
+PINNPID_BENCHMARK(BM_EigenGemm<float>, "gemm512/float")->Unit(benchmark::kMillisecond);
+PINNPID_BENCHMARK((BM_FixedMlp<double, Kernel::kForward>), "mlp7-64x4-4/fixed/double/forward");
+PINNPID_BENCHMARK((BM_FixedMlp<double, Kernel::kForwardJacobian>), "mlp7-64x4-4/fixed/double/forward_jacobian");
+PINNPID_BENCHMARK((BM_FixedMlp<double, Kernel::kForwardJacobianReverse>),
+                  "mlp7-64x4-4/fixed/double/forward_jacobian_reverse");
+PINNPID_BENCHMARK((BM_FixedMlp<float, Kernel::kForward>), "mlp7-64x4-4/fixed/float/forward");
+PINNPID_BENCHMARK((BM_FixedMlp<float, Kernel::kForwardJacobian>), "mlp7-64x4-4/fixed/float/forward_jacobian");
+PINNPID_BENCHMARK((BM_FixedMlp<float, Kernel::kForwardJacobianReverse>),
+                  "mlp7-64x4-4/fixed/float/forward_jacobian_reverse");
+PINNPID_BENCHMARK((BM_DynamicMlp<double, Kernel::kForward>), "mlp7-64x4-4/dynamic/double/forward");
+PINNPID_BENCHMARK((BM_DynamicMlp<double, Kernel::kForwardJacobian>), "mlp7-64x4-4/dynamic/double/forward_jacobian");
+PINNPID_BENCHMARK((BM_DynamicMlp<float, Kernel::kForward>), "mlp7-64x4-4/dynamic/float/forward");
+PINNPID_BENCHMARK((BM_DynamicMlp<float, Kernel::kForwardJacobian>), "mlp7-64x4-4/dynamic/float/forward_jacobian");
 
 // Console output as usual, plus the per-run numbers for the summary.
 class SummaryReporter : public benchmark::ConsoleReporter {
@@ -196,12 +204,19 @@ class SummaryReporter : public benchmark::ConsoleReporter {
     double gflops;
   };
 
+  // Keeps single runs (no repetitions requested) and medians (repetitions), which replace them.
   void ReportRuns(const std::vector<Run>& runs) override {
     for (const Run& run : runs) {
-      if (run.run_type != Run::RT_Iteration || run.error_occurred) continue;
+      const bool median = run.run_type == Run::RT_Aggregate && run.aggregate_name == "median";
+      if (run.error_occurred || !(median || run.run_type == Run::RT_Iteration)) continue;
+      const std::string name = run.run_name.function_name;  // without "/repeats:5"
+      if (!median && medians_.count(name) != 0) continue;
       const auto counter = run.counters.find("GFLOP/s");
-      const double seconds = run.real_accumulated_time / static_cast<double>(run.iterations);
-      results_[run.benchmark_name()] = {seconds * 1e9, counter == run.counters.end() ? 0.0 : counter->second.value};
+      // CPU time, as Google Benchmark's rate counters use: on a shared machine it is the
+      // kernel's own cost, without the time other processes held the core.
+      const double seconds = run.cpu_accumulated_time / static_cast<double>(run.iterations);
+      results_[name] = {seconds * 1e9, counter == run.counters.end() ? 0.0 : counter->second.value};
+      if (median) medians_.insert(name);
     }
     ConsoleReporter::ReportRuns(runs);
   }
@@ -210,11 +225,13 @@ class SummaryReporter : public benchmark::ConsoleReporter {
 
  private:
   std::map<std::string, Result> results_;
+  std::set<std::string> medians_;
 };
 
 void print_summary(const std::map<std::string, SummaryReporter::Result>& results) {
-  std::printf("\nMLP kernels against a single-threaded 512^3 Eigen GEMM of the same scalar type (2 flops per multiply-add):\n");
-  std::printf("  %-48s %12s %10s %10s\n", "kernel", "ns/call", "GFLOP/s", "of peak");
+  std::printf("\nMLP kernels against a single-threaded 512^3 Eigen GEMM of the same scalar type\n"
+              "(2 flops per multiply-add; CPU time, median of the repetitions):\n");
+  std::printf("  %-48s %12s %10s %10s\n", "kernel", "CPU ns/call", "GFLOP/s", "of peak");
   for (const char* scalar : {"double", "float"}) {
     const auto gemm = results.find(std::string("gemm512/") + scalar);
     if (gemm == results.end()) continue;

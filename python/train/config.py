@@ -37,6 +37,7 @@ class TrainConfig:
     validate_every: int = 500
     checkpoint_every: int = 500
     max_minutes: float = 0.0         # stop both phases after this wall time (0 = no limit)
+    stop_after: int = 0              # stop (checkpointed, resumable) after this many iterations (0 = run to the end)
     validation_trajectories: int = 6
     validation_intervals: int = 20
     extra: dict = field(default_factory=dict)

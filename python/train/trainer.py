@@ -8,6 +8,7 @@ exports.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -27,6 +28,19 @@ from . import metrics, sampling
 from .config import PAPER_ARCHITECTURE, TrainConfig
 from .model import INITIAL_STATE_RESIDUAL, Architecture, PinnMlp, Scaling
 from .physics import torch_dynamics
+
+
+def physics_residual(f, z: torch.Tensor, y: torch.Tensor, dy_dt: torch.Tensor, n: int) -> torch.Tensor:
+    """Phi = d/dt phi(t, x, u) - f(phi(t, x, u), u) at rows z = [t, x, u] (the paper's residual)."""
+    return dy_dt - f(y, z[:, 1 + n:])
+
+
+def parameter_digest(model: torch.nn.Module) -> str:
+    """SHA-256 of every parameter's bytes: equal digests mean bit-identical weights."""
+    h = hashlib.sha256()
+    for tensor in model.state_dict().values():
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 def make_plant(system: str):
@@ -139,8 +153,7 @@ class Trainer:
         y, dy = self.ddp(torch.cat([z_data, z_phys]), with_time_derivative=True)
         data_res = (y[:nd] - x_data) * self.data_weight
         l_data = (data_res * data_res).sum(dim=1).mean()
-        u = z_phys[:, 1 + self.n:]
-        phys_res = (dy[nd:] - self.f(y[nd:], u)) * self.phys_weight
+        phys_res = physics_residual(self.f, z_phys, y[nd:], dy[nd:], self.n) * self.phys_weight
         l_phys = (phys_res * phys_res).sum(dim=1).mean()
         return l_data + self.cfg.lam * l_phys, l_data, l_phys
 
@@ -162,7 +175,9 @@ class Trainer:
     # --- optimisers ------------------------------------------------------------------------
     def _make_optimizer(self, phase: str):
         if phase == "lbfgs":
-            return torch.optim.LBFGS(self.model.parameters(), lr=1.0, max_iter=1,
+            # max_eval bounds the line search too (torch passes max_ls = max_eval - evals so far):
+            # left at its default of 1.25 * max_iter it would allow one trial and never step.
+            return torch.optim.LBFGS(self.model.parameters(), lr=1.0, max_iter=1, max_eval=25,
                                      history_size=self.cfg.lbfgs_history, tolerance_grad=0.0,
                                      tolerance_change=0.0, line_search_fn="strong_wolfe")
         return torch.optim.Adam(self.model.parameters(), lr=self.cfg.adam_lr)
@@ -257,6 +272,10 @@ class Trainer:
         bar = tqdm(total=total, initial=p.total_iterations, disable=not progress_bar or self.rank != 0,
                    mininterval=5.0, dynamic_ncols=True)
         last = (math.nan, math.nan, math.nan)
+        if p.phase == "done" and p.iteration < cfg.lbfgs_iters:
+            # A finished run resumed with a longer L-BFGS budget continues with L-BFGS.
+            p.phase = "lbfgs"
+            self.optimizer = self._make_optimizer("lbfgs")
         if p.total_iterations == 0 and not p.history:
             self._maybe_validate_and_checkpoint(*last, force=True)  # the untrained baseline
         while p.phase != "done":
@@ -268,6 +287,8 @@ class Trainer:
                 p.phase = "done"
                 break
             if self._out_of_time(started):
+                break
+            if cfg.stop_after > 0 and p.total_iterations >= cfg.stop_after:
                 break
             if cfg.regenerate_every > 0 and p.total_iterations > 0 and p.total_iterations % cfg.regenerate_every == 0 \
                     and p.generation < p.total_iterations // cfg.regenerate_every:
@@ -310,6 +331,10 @@ class Trainer:
         p.elapsed_s += time.monotonic() - started
         self._maybe_validate_and_checkpoint(*last, force=True)
         self.final_losses = {"loss": last[0], "l_data": last[1], "l_phys": last[2]}
+        if self.distributed:
+            # Evidence that the ranks stayed in lock-step: each writes the digest of its weights.
+            (self.run_dir / f"rank{self.rank}.sha256").write_text(parameter_digest(self.model) + "\n")
+            dist.barrier()
         return self.out
 
     def hardware(self) -> dict:

@@ -374,6 +374,10 @@ class _Lines:
         return tokens[0]
 
 
+def _text(data: bytes) -> str:
+    return data.decode("utf-8", "replace")
+
+
 def _check_envelope(data: bytes) -> tuple[list[str], int]:
     """Magic, version, checksum; returns the body lines and the number of the first."""
     if not data:
@@ -382,9 +386,9 @@ def _check_envelope(data: bytes) -> tuple[list[str], int]:
     magic = data[:first_end] if first_end >= 0 else data
     if magic != MAGIC.encode():
         if first_end < 0 and MAGIC.encode().startswith(magic):
-            raise WeightFileError("truncated", f"the file ends inside its first line {magic!r}")
+            raise WeightFileError("truncated", f"the file ends inside its first line {_text(magic)!r}")
         raise WeightFileError("bad_magic", f"line 1: expected the magic '{MAGIC}' of a pinnpid weight file, "
-                                           f"got {magic[:60]!r}")
+                                           f"got {_text(magic[:60])!r}")
     version_end = data.find(b"\n", first_end + 1)
     if version_end < 0:
         raise WeightFileError("truncated", "the file ends inside its version line (line 2)")
@@ -399,10 +403,10 @@ def _check_envelope(data: bytes) -> tuple[list[str], int]:
     last_line = data[body_end:]
     if not data.endswith(b"\n") or not last_line.startswith(b"checksum ") or body_end <= version_end:
         raise WeightFileError("truncated", f"the file does not end with its checksum line (last line is "
-                                           f"{last_line[:60]!r}): it was cut short or has trailing content")
+                                           f"{_text(last_line[:60])!r}): it was cut short or has trailing content")
     match = re.fullmatch(rb"checksum fnv1a64 ([0-9a-fA-F]{16})\n", last_line)
     if not match:
-        raise WeightFileError("malformed", f"expected 'checksum fnv1a64 <16 hex digits>', got {last_line[:60]!r}")
+        raise WeightFileError("malformed", f"expected 'checksum fnv1a64 <16 hex digits>', got {_text(last_line[:60])!r}")
     stored, computed = int(match.group(1), 16), fnv1a64(data[:body_end])
     if stored != computed:
         raise WeightFileError("checksum_mismatch", f"the file says {stored:016x}, its content hashes to "

@@ -230,8 +230,8 @@ class BodyParser {
         fail(row_name + ": expected " + std::to_string(cols) + " numbers, got " + std::to_string(row.size()));
       }
       for (long long j = 0; j < cols; ++j) {
-        values.push_back(number(row[static_cast<std::size_t>(j)], key + "[" + std::to_string(i) + "][" + std::to_string(j) + "]",
-                                is_parameter));
+        const std::string field = key + "[" + std::to_string(i) + "][" + std::to_string(j) + "]";
+        values.push_back(number(row[static_cast<std::size_t>(j)], field, is_parameter));
       }
     }
     return values;
@@ -347,7 +347,8 @@ inline MlpWeights parse_weight_file(std::string_view text) {
     const char* digits = version_line.data() + kVersionKey.size();
     const char* digits_end = version_line.data() + version_line.size();
     const bool has_key = version_line.substr(0, kVersionKey.size()) == kVersionKey;
-    const auto result = has_key ? std::from_chars(digits, digits_end, version) : std::from_chars_result{digits, std::errc::invalid_argument};
+    const auto result = has_key ? std::from_chars(digits, digits_end, version)
+                                : std::from_chars_result{digits, std::errc::invalid_argument};
     if (!has_key || result.ec != std::errc() || result.ptr != digits_end) {
       throw WeightFileError(Code::kMalformed, "line 2: expected 'version <integer>', got " + quote(version_line));
     }

@@ -9,3 +9,5 @@ target_link_libraries(pinnpid_plants
     SUNDIALS::cvode SUNDIALS::nvecserial SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense
   PRIVATE
     $<BUILD_INTERFACE:pinnpid_project_flags>)
+# EIGEN_MAX_ALIGN_BYTES comes with pinnpid::pinnpid (see the top-level CMakeLists.txt): this
+# library hands Eigen::VectorXd / MatrixXd to callers that may be compiled with other ISA flags.

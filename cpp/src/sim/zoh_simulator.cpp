@@ -19,6 +19,7 @@
 
 #include "pinnpid/sim/zoh_simulator.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <exception>
@@ -375,6 +376,9 @@ void ZohSimulator::Impl::run(const Eigen::VectorXd& x0, const Eigen::VectorXd& u
   for (std::size_t i = 0; i < count; ++i) {
     const double t_out = times[i];
     while (t < t_out) {
+      // A switch can land within rounding of t_out; CVODE refuses such a step (CV_TOO_CLOSE)
+      // and the state cannot change over it, so the switch state is the state at t_out.
+      if (t_out - t <= 4 * std::numeric_limits<double>::epsilon() * std::max(t, t_out)) break;
       long segment_steps = 0;
       CVodeGetNumSteps(cvode_, &segment_steps);
       const long used = stats_.steps + (segment_steps - segment_base_steps_);

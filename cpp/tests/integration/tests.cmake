@@ -5,7 +5,7 @@ if(PINNPID_BUILD_PLANTS)
       -DBUILD_DIR=${PROJECT_BINARY_DIR}
       -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
       -DWORK_DIR=${PROJECT_BINARY_DIR}/consumer-test
-      -DMODEL=${PROJECT_SOURCE_DIR}/cpp/tests/data/msd_shape_random.pinn
+      -DMODEL=${PROJECT_SOURCE_DIR}/cpp/tests/data/msd_4x32x3x2.pinn
       -DGENERATOR=${CMAKE_GENERATOR}
       -P ${CMAKE_CURRENT_LIST_DIR}/consumer_test.cmake)
   set_tests_properties(consumer_project_links_installed_package PROPERTIES TIMEOUT 600)

@@ -31,8 +31,8 @@ void expect_same_model(const Net& generated, const Net& loaded, const MlpWeights
   EXPECT_TRUE(test::same_bits(generated.output_offset(), loaded.output_offset()));
   EXPECT_EQ(generated.output_form(), loaded.output_form());
   for (const MlpTestSample& sample : w.test_vector) {
-    typename Net::Input z;
-    for (int j = 0; j < Net::kInputSize; ++j) z(j) = static_cast<typename Net::Scalar>(sample.input[static_cast<std::size_t>(j)]);
+    const typename Net::Input z = Eigen::Map<const Eigen::Matrix<double, Net::kInputSize, 1>>(sample.input.data())
+                                      .template cast<typename Net::Scalar>();
     EXPECT_TRUE(test::same_bits(generated.forward(z), loaded.forward(z)));
     EXPECT_TRUE(test::same_bits(generated.jacobian(z), loaded.jacobian(z)));
   }

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <functional>
 #include <random>
+#include <type_traits>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -147,7 +148,8 @@ void expect_matches_reference(const std::vector<int>& sizes, std::uint64_t seed)
       const test::LongVector y_ref = test::reference_forward(w, z);
       const test::LongVector J_ref = test::reference_jacobian(w, z);
       for (int i = 0; i < Net::kOutputSize; ++i) {
-        worst_output = std::max(worst_output, test_vector_entry_error(y(i), static_cast<double>(y_ref[static_cast<std::size_t>(i)])));
+        const double expected_output = static_cast<double>(y_ref[static_cast<std::size_t>(i)]);
+        worst_output = std::max(worst_output, test_vector_entry_error(y(i), expected_output));
         for (int j = 0; j < Net::kInputSize; ++j) {
           const double expected = static_cast<double>(J_ref[static_cast<std::size_t>(i * Net::kInputSize + j)]);
           worst_jacobian = std::max(worst_jacobian, test_vector_entry_error(J(i, j), expected));
@@ -187,7 +189,9 @@ void expect_entry_points_consistent(const std::vector<int>& sizes, std::uint64_t
       EXPECT_TRUE(same_bits(J_separate, J_combined));
       EXPECT_TRUE(same_bits(y_forward, y_reverse));
       EXPECT_TRUE(same_bits(J_reverse, J_reverse_only));
-      EXPECT_LE(relative_error(J_reverse, J_combined), 1e-13);
+      // Reverse mode associates the same products differently: rounding-level differences.
+      const double reverse_tolerance = std::is_same<typename Net::Scalar, float>::value ? 1e-5 : 1e-13;
+      EXPECT_LE(relative_error(J_reverse, J_combined), reverse_tolerance);
       // The overloads that make their own Workspace compute the same numbers.
       EXPECT_TRUE(same_bits(net.forward(z), y_forward));
       EXPECT_TRUE(same_bits(net.jacobian(z), J_separate));

@@ -46,10 +46,11 @@ void check_products(int rows, int cols, int depth, bool scaled, std::mt19937_64&
     for (int j = 0; j < cols; ++j) {
       long double exact = 0, magnitude = 0, exact_t = 0, magnitude_t = 0;
       for (int k = 0; k < depth; ++k) {
-        const long double product = static_cast<long double>(a[static_cast<std::size_t>(i + k * lda)]) * b[static_cast<std::size_t>(k + j * ldb)];
+        const long double b_kj = b[static_cast<std::size_t>(k + j * ldb)];
+        const long double product = a[static_cast<std::size_t>(i + k * lda)] * b_kj;
         exact += product;
         magnitude += std::fabs(product);
-        const long double product_t = static_cast<long double>(a_t[static_cast<std::size_t>(k + i * (depth + 1))]) * b[static_cast<std::size_t>(k + j * ldb)];
+        const long double product_t = a_t[static_cast<std::size_t>(k + i * (depth + 1))] * b_kj;
         exact_t += product_t;
         magnitude_t += std::fabs(product_t);
       }
@@ -101,12 +102,12 @@ TEST(MlpKernelTest, DoubleTanhIsWithinOneAndAHalfUlp) {
   std::vector<double> y = x;
   detail::tanh_in_place(y.data(), kCount);
   double worst = 0.0;
-  for (int i = 0; i < kCount; ++i) worst = std::max(worst, ulps(y[static_cast<std::size_t>(i)], std::tanh(static_cast<long double>(x[static_cast<std::size_t>(i)]))));
+  for (std::size_t i = 0; i < x.size(); ++i) worst = std::max(worst, ulps(y[i], std::tanh(static_cast<long double>(x[i]))));
   EXPECT_LE(worst, 1.5);
   // The scalar tail (sizes not filling a packet) uses the same formulas.
   std::vector<double> tail(x.begin(), x.begin() + 3);
   detail::tanh_in_place(tail.data(), 3);
-  for (int i = 0; i < 3; ++i) EXPECT_LE(ulps(tail[static_cast<std::size_t>(i)], std::tanh(static_cast<long double>(x[static_cast<std::size_t>(i)]))), 1.5);
+  for (std::size_t i = 0; i < 3; ++i) EXPECT_LE(ulps(tail[i], std::tanh(static_cast<long double>(x[i]))), 1.5);
 }
 
 TEST(MlpKernelTest, TanhSpecialValues) {

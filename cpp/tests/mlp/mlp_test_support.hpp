@@ -64,7 +64,9 @@ inline LongVector reference_jacobian(const MlpWeights& w, const std::vector<doub
       const long double slope = hidden ? 1.0L - next[i] * next[i] : 1.0L;
       for (std::size_t k = 0; k < in; ++k) {
         long double d = 0.0L;
-        for (std::size_t j = 0; j < cols; ++j) d += static_cast<long double>(w.weights[l][i * cols + j]) * tangent[j * in + k];
+        for (std::size_t j = 0; j < cols; ++j) {
+          d += static_cast<long double>(w.weights[l][i * cols + j]) * tangent[j * in + k];
+        }
         next_tangent[i * in + k] = slope * d;
       }
     }
@@ -170,7 +172,8 @@ inline std::vector<int> msd_sizes() { return {4, 32, 32, 32, 2}; }
 
 template <typename T>
 bool same_bits(const T& a, const T& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), sizeof(*a.data()) * static_cast<std::size_t>(a.size())) == 0;
+  const auto bytes = sizeof(*a.data()) * static_cast<std::size_t>(a.size());
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), bytes) == 0;
 }
 
 }  // namespace test

@@ -54,3 +54,15 @@ if(EXISTS ${_pinnpid_venv_python})
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(MlpFixtures.ReproducedByTorchGenerator PROPERTIES TIMEOUT 300)
 endif()
+
+# The generator refuses what it cannot turn into a verified header, with a clear message.
+add_test(NAME MlpWeightsToHeader.RejectsMissingInput
+         COMMAND pinnpid-weights-to-header ${CMAKE_CURRENT_BINARY_DIR}/no_such_model.pinn
+                 ${CMAKE_CURRENT_BINARY_DIR}/unused.hpp --name unused)
+set_tests_properties(MlpWeightsToHeader.RejectsMissingInput PROPERTIES
+  PASS_REGULAR_EXPRESSION "cannot open: cannot open weight file '.*no_such_model.pinn'")
+add_test(NAME MlpWeightsToHeader.RejectsBadIdentifier
+         COMMAND pinnpid-weights-to-header ${_pinnpid_test_data}/msd_4x32x3x2.pinn
+                 ${CMAKE_CURRENT_BINARY_DIR}/unused.hpp --name 2fast)
+set_tests_properties(MlpWeightsToHeader.RejectsBadIdentifier PROPERTIES
+  PASS_REGULAR_EXPRESSION "--name must be a C\\+\\+ identifier, got '2fast'")

@@ -28,15 +28,16 @@ template <class Net, class Evaluate>
 double max_error_against_torch(const MlpWeights& w, Evaluate&& evaluate) {
   double worst = 0.0;
   for (const MlpTestSample& sample : w.test_vector) {
-    typename Net::Input z;
-    for (int j = 0; j < Net::kInputSize; ++j) z(j) = static_cast<typename Net::Scalar>(sample.input[static_cast<std::size_t>(j)]);
+    const typename Net::Input z = Eigen::Map<const Eigen::Matrix<double, Net::kInputSize, 1>>(sample.input.data())
+                                      .template cast<typename Net::Scalar>();
     typename Net::Output y;
     typename Net::Jacobian J;
     evaluate(z, y, J);
     for (int i = 0; i < Net::kOutputSize; ++i) {
       worst = std::max(worst, test_vector_entry_error(y(i), sample.output[static_cast<std::size_t>(i)]));
       for (int j = 0; j < Net::kInputSize; ++j) {
-        worst = std::max(worst, test_vector_entry_error(J(i, j), sample.jacobian[static_cast<std::size_t>(i * Net::kInputSize + j)]));
+        const double expected = sample.jacobian[static_cast<std::size_t>(i * Net::kInputSize + j)];
+        worst = std::max(worst, test_vector_entry_error(J(i, j), expected));
       }
     }
   }

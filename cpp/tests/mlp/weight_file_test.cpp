@@ -318,5 +318,20 @@ TEST(WeightFileTest, ReadErrorsNameTheFile) {
   std::remove(path.c_str());
 }
 
+// The spec's complete example must stay a valid file that a loader accepts.
+TEST(WeightFileTest, FormatSpecificationExampleIsAValidFile) {
+  std::ifstream spec(std::string(PINNPID_SOURCE_DIR) + "/models/FORMAT.md");
+  const std::string markdown((std::istreambuf_iterator<char>(spec)), std::istreambuf_iterator<char>());
+  const std::size_t heading = markdown.find("## Example: a complete file");
+  ASSERT_NE(heading, std::string::npos);
+  const std::size_t start = markdown.find("```\n", heading) + 4;
+  const std::size_t end = markdown.find("```", start);
+  const MlpWeights w = parse_weight_file(markdown.substr(start, end - start));
+  EXPECT_EQ(w.layer_sizes, (std::vector<int>{2, 3, 1}));
+  EXPECT_EQ(w.plant, "toy");
+  const auto net = Mlp<double, 2, 3, 1, 1>::from_weights(w);
+  EXPECT_NEAR(net.forward(Eigen::Vector2d(0.0, 0.0))(0), std::tanh(0.1), 1e-16);
+}
+
 }  // namespace
 }  // namespace pinnpid

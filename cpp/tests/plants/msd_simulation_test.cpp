@@ -150,3 +150,19 @@ TEST(MsdSimulation, LooserToleranceIsHonoured) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(MsdSimulation, FloatPlantIsSimulatedThroughTheAdapter) {
+  // The adapter converts to the plant's Scalar and back; a float plant gives float accuracy.
+  pinnpid::ZohSimulator float_simulator{pinnpid::MassSpringDamper<float>()};
+  pinnpid::ZohSimulator double_simulator{pinnpid::MassSpringDamper<double>()};
+  const Eigen::VectorXd x0 = Eigen::Vector2d(1.2, -0.3);
+  const Eigen::VectorXd u = Eigen::VectorXd::Constant(1, -0.6);
+  const Eigen::VectorXd a = float_simulator.advance(x0, u, 0.2);
+  const Eigen::VectorXd b = double_simulator.advance(x0, u, 0.2);
+  EXPECT_LT((a - b).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_GT((a - b).cwiseAbs().maxCoeff(), 0.0);  // it really ran in float
+}
+
+}  // namespace

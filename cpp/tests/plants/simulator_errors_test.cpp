@@ -236,6 +236,53 @@ TEST(SimulatorErrors, ChatteringHybridModelHitsTheSwitchLimit) {
   EXPECT_NEAR(at_fifth(0), 0.0, 1e-6);
 }
 
+// x = [clock, recorded switch time]; one switch when the clock reaches 0.1, which records the
+// (CVODE-located) switch time in x(1).
+class ClockWithSwitch final : public OdeModel {
+ public:
+  std::string name() const override { return "clock"; }
+  int state_size() const override { return 2; }
+  int input_size() const override { return 0; }
+  int mode_count() const override { return 2; }
+  void rhs(int, const ConstVectorRef&, const ConstVectorRef&, VectorRef xdot) const override {
+    xdot(0) = 1.0;
+    xdot(1) = 0.0;
+  }
+  void state_jacobian(int, const ConstVectorRef&, const ConstVectorRef&,
+                      MatrixRef dfdx) const override {
+    dfdx.setZero();
+  }
+  int switching_function_count() const override { return 1; }
+  void switching_functions(int mode, const ConstVectorRef& x, const ConstVectorRef&,
+                           VectorRef values) const override {
+    values(0) = mode == 0 ? x(0) - 0.1 : 1.0;
+  }
+  int mode_after_switch(int, const ConstIndexVectorRef&, const ConstVectorRef&,
+                        VectorRef x) const override {
+    x(1) = x(0);
+    return 1;
+  }
+};
+
+TEST(SimulatorErrors, OutputTimeWithinRoundingOfASwitchIsNotAnError) {
+  ZohSimulator simulator(std::make_shared<ClockWithSwitch>());
+  const Eigen::VectorXd x0 = Eigen::Vector2d(0.0, -1.0);
+  const double switch_time = simulator.advance(x0, Eigen::VectorXd(), 0.3)(1);
+  ASSERT_NEAR(switch_time, 0.1, 1e-12);
+  // Output times one and two ulps after the switch CVODE will locate again.
+  const double one_ulp = std::nextafter(switch_time, 1.0);
+  const double two_ulps = std::nextafter(one_ulp, 1.0);
+  const Eigen::MatrixXd states = simulator.simulate(x0, Eigen::VectorXd(), {one_ulp, two_ulps, 0.2});
+  EXPECT_EQ(simulator.last_stats().mode_switches, 1);
+  // The root search now ends at one_ulp, so CVODE locates the switch within rounding of it.
+  std::printf("switch at %.17g, output at %.17g (%+g ulps)\n", states(0, 1), one_ulp,
+              (one_ulp - states(0, 1)) / (two_ulps - one_ulp));
+  EXPECT_LE(states(0, 1), one_ulp);
+  EXPECT_NEAR(states(0, 1), switch_time, 1e-12);
+  EXPECT_NEAR(states(0, 0), one_ulp, 1e-15);
+  EXPECT_NEAR(states(2, 0), 0.2, 1e-12);
+}
+
 TEST(SimulatorErrors, SwitchLimitAppliesToThePlantHybrid) {
   SimulatorSettings settings;
   settings.max_mode_switches_per_interval = 0;

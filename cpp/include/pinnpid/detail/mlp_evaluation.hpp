@@ -19,6 +19,7 @@
 
 #include <Eigen/Core>
 
+#include "pinnpid/detail/fused_multiply_add.hpp"
 #include "pinnpid/detail/scaled_product.hpp"
 #include "pinnpid/detail/tanh.hpp"
 #include "pinnpid/mlp_common.hpp"
@@ -35,14 +36,21 @@ using MatrixMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynami
 template <typename Scalar>
 using ConstMatrixMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>, 0, Eigen::OuterStride<>>;
 
+// The In- and Out-sized steps on caller-owned vectors are plain loops: a dozen entries, and
+// GCC 12 reports false -Warray-bounds on Eigen's runtime-size packet loops over such small
+// fixed-size objects once everything is inlined.
+template <typename Scalar>
+void scale_input(Eigen::Index inputs, const Scalar* z, const Scalar* offset, const Scalar* scale,
+                 Scalar* scaled) noexcept {
+  for (Eigen::Index j = 0; j < inputs; ++j) scaled[j] = (z[j] - offset[j]) * scale[j];
+}
+
 // Hidden layers, and with WithTangent the tangents T_l = d h_l / d z (forward mode):
 // T_0 = diag(1 - h_0^2) W_0 diag(input_scale), T_l = diag(1 - h_l^2) W_l T_{l-1}.
 template <bool WithTangent, typename Net, typename Workspace, typename Scalar>
 void propagate_hidden(const Net& net, const Scalar* z, Workspace& ws) noexcept {
   const Eigen::Index inputs = net.input_size();
-  VectorMap<Scalar>(ws.scaled_input(), inputs) =
-      (ConstVectorMap<Scalar>(z, inputs) - ConstVectorMap<Scalar>(net.input_offset_data(), inputs))
-          .cwiseProduct(ConstVectorMap<Scalar>(net.input_scale_data(), inputs));
+  scale_input(inputs, z, net.input_offset_data(), net.input_scale_data(), ws.scaled_input());
   const Scalar* previous = ws.scaled_input();
   Eigen::Index previous_width = inputs;
   const Eigen::Index stride = ws.tangent_stride();
@@ -55,12 +63,11 @@ void propagate_hidden(const Net& net, const Scalar* z, Workspace& ws) noexcept {
                    ConstVectorMap<Scalar>(previous, previous_width);
     tanh_in_place(activation, width);
     if (WithTangent) {
-      VectorMap<Scalar> derivative(ws.derivative(), width);
-      derivative = Scalar(1) - h.array().square();
+      tanh_derivative(activation, ws.derivative(), width);
       Scalar* tangent = ws.tangent(l & 1);
       if (l == 0) {
         MatrixMap<Scalar>(tangent, width, inputs, Eigen::OuterStride<>(stride)).noalias() =
-            derivative.asDiagonal() *
+            ConstVectorMap<Scalar>(ws.derivative(), width).asDiagonal() *
             ConstMatrixMap<Scalar>(net.scaled_input_weight_data(), width, inputs, Eigen::OuterStride<>(width));
       } else {
         // Right after the forward step, so W_l is still in L1.
@@ -80,12 +87,15 @@ void compute_plain_output(const Net& net, Workspace& ws) noexcept {
   const int last = net.hidden_layers();
   const Eigen::Index outputs = net.output_size();
   const Eigen::Index width = net.hidden_width(last - 1);
-  VectorMap<Scalar> plain(ws.plain_output(), outputs);
-  plain = ConstVectorMap<Scalar>(net.bias_data(last), outputs);
-  plain.noalias() += ConstMatrixMap<Scalar>(net.weight_data(last), outputs, width, Eigen::OuterStride<>(outputs)) *
-                     ConstVectorMap<Scalar>(ws.activation(last - 1), width);
-  plain = plain.cwiseProduct(ConstVectorMap<Scalar>(net.output_scale_data(), outputs)) +
-          ConstVectorMap<Scalar>(net.output_offset_data(), outputs);
+  Scalar* plain = ws.plain_output();
+  const Scalar* bias = net.bias_data(last);
+  for (Eigen::Index i = 0; i < outputs; ++i) plain[i] = bias[i];
+  VectorMap<Scalar>(plain, outputs).noalias() +=
+      ConstMatrixMap<Scalar>(net.weight_data(last), outputs, width, Eigen::OuterStride<>(outputs)) *
+      ConstVectorMap<Scalar>(ws.activation(last - 1), width);
+  const Scalar* scale = net.output_scale_data();
+  const Scalar* offset = net.output_offset_data();
+  for (Eigen::Index i = 0; i < outputs; ++i) plain[i] = multiply_add(plain[i], scale[i], offset[i]);
 }
 
 // d y_plain / dz = diag(output_scale) W_out T_L.
@@ -111,18 +121,16 @@ void compute_plain_jacobian_reverse(const Net& net, Workspace& ws) noexcept {
   const Eigen::Index stride = ws.adjoint_stride();
   Eigen::Index width = net.hidden_width(last - 1);
   {
-    VectorMap<Scalar> derivative(ws.derivative(), width);
-    derivative = Scalar(1) - ConstVectorMap<Scalar>(ws.activation(last - 1), width).array().square();
+    tanh_derivative(ws.activation(last - 1), ws.derivative(), width);
     MatrixMap<Scalar>(ws.adjoint(0), width, outputs, Eigen::OuterStride<>(stride)).noalias() =
-        derivative.asDiagonal() *
+        ConstVectorMap<Scalar>(ws.derivative(), width).asDiagonal() *
         ConstMatrixMap<Scalar>(net.weight_data(last), outputs, width, Eigen::OuterStride<>(outputs)).transpose() *
         ConstVectorMap<Scalar>(net.output_scale_data(), outputs).asDiagonal();
   }
   int slot = 0;
   for (int l = last - 1; l >= 1; --l) {
     const Eigen::Index previous_width = net.hidden_width(l - 1);
-    VectorMap<Scalar> derivative(ws.derivative(), previous_width);
-    derivative = Scalar(1) - ConstVectorMap<Scalar>(ws.activation(l - 1), previous_width).array().square();
+    tanh_derivative(ws.activation(l - 1), ws.derivative(), previous_width);
     scaled_transposed_product<Scalar>(previous_width, outputs, width, net.weight_data(l), width, ws.adjoint(slot), stride,
                                       ws.derivative(), ws.adjoint(1 - slot), 1, stride);
     slot = 1 - slot;
@@ -137,12 +145,10 @@ void compute_plain_jacobian_reverse(const Net& net, Workspace& ws) noexcept {
 template <typename Scalar>
 void apply_output_form(OutputForm form, Eigen::Index inputs, Eigen::Index outputs, const Scalar* z,
                        const Scalar* plain, Scalar* y) noexcept {
-  VectorMap<Scalar> result(y, outputs);
-  const ConstVectorMap<Scalar> plain_output(plain, outputs);
   if (form == OutputForm::kInitialStateResidual && inputs >= 1 + outputs) {
-    result = ConstVectorMap<Scalar>(z + 1, outputs) + z[0] * plain_output;
+    for (Eigen::Index i = 0; i < outputs; ++i) y[i] = multiply_add(z[0], plain[i], z[1 + i]);
   } else {
-    result = plain_output;
+    for (Eigen::Index i = 0; i < outputs; ++i) y[i] = plain[i];
   }
 }
 
@@ -152,14 +158,17 @@ template <typename Scalar>
 void apply_output_form_jacobian(OutputForm form, Eigen::Index inputs, Eigen::Index outputs, const Scalar* z,
                                 const Scalar* plain, const Scalar* plain_jacobian, Scalar* J,
                                 Eigen::Index ldj) noexcept {
-  MatrixMap<Scalar> result(J, outputs, inputs, Eigen::OuterStride<>(ldj));
-  const ConstMatrixMap<Scalar> plain_map(plain_jacobian, outputs, inputs, Eigen::OuterStride<>(outputs));
-  if (form == OutputForm::kInitialStateResidual && inputs >= 1 + outputs) {
-    result = z[0] * plain_map;
-    result.col(0) += ConstVectorMap<Scalar>(plain, outputs);
-    result.block(0, 1, outputs, outputs).diagonal().array() += Scalar(1);
-  } else {
-    result = plain_map;
+  if (!(form == OutputForm::kInitialStateResidual && inputs >= 1 + outputs)) {
+    for (Eigen::Index j = 0; j < inputs; ++j) {
+      for (Eigen::Index i = 0; i < outputs; ++i) J[i + j * ldj] = plain_jacobian[i + j * outputs];
+    }
+    return;
+  }
+  for (Eigen::Index j = 0; j < inputs; ++j) {
+    for (Eigen::Index i = 0; i < outputs; ++i) {
+      const Scalar addend = (j == 0 ? plain[i] : Scalar(0)) + (j == 1 + i ? Scalar(1) : Scalar(0));
+      J[i + j * ldj] = multiply_add(z[0], plain_jacobian[i + j * outputs], addend);
+    }
   }
 }
 

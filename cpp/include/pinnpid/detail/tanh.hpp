@@ -12,6 +12,8 @@
 
 #include <Eigen/Core>
 
+#include "pinnpid/detail/fused_multiply_add.hpp"
+
 namespace pinnpid {
 namespace detail {
 
@@ -56,13 +58,28 @@ inline double tanh_double_scalar(double x) noexcept {
   if (abs_x < kTanhIdentityLimit) return x;
   if (abs_x < kTanhRationalLimit) {
     const double x2 = x * x;
-    const double p = (kTanhP0 * x2 + kTanhP1) * x2 + kTanhP2;
-    const double q = ((x2 + kTanhQ0) * x2 + kTanhQ1) * x2 + kTanhQ2;
-    return x + x * x2 * (p / q);
+    const double p = multiply_add(multiply_add(x2, kTanhP0, kTanhP1), x2, kTanhP2);
+    const double q = multiply_add(multiply_add(x2 + kTanhQ0, x2, kTanhQ1), x2, kTanhQ2);
+    return multiply_add(x * x2, p / q, x);
   }
   if (!(abs_x == abs_x)) return x;  // NaN
   const double magnitude = 1.0 - 2.0 / (std::exp(2.0 * abs_x) + 1.0);
   return x < 0.0 ? -magnitude : magnitude;
+}
+
+// derivative[0 .. size) <- 1 - h^2 = tanh'(a) for h = tanh(a), with one rounding.
+template <typename Scalar>
+void tanh_derivative(const Scalar* h, Scalar* derivative, Eigen::Index size) noexcept {
+  namespace ei = Eigen::internal;
+  using Packet = typename ei::packet_traits<Scalar>::type;
+  constexpr int kPacketSize = ei::packet_traits<Scalar>::size;
+  const Eigen::Index packet_end = size - size % kPacketSize;
+  const Packet one = ei::pset1<Packet>(Scalar(1));
+  for (Eigen::Index i = 0; i < packet_end; i += kPacketSize) {
+    const Packet value = ei::ploadu<Packet>(h + i);
+    ei::pstoreu(derivative + i, multiply_add(ei::pnegate(value), value, one));
+  }
+  for (Eigen::Index i = packet_end; i < size; ++i) derivative[i] = multiply_add(-h[i], h[i], Scalar(1));
 }
 
 // values[0 .. size) <- tanh(values[0 .. size)).

@@ -41,7 +41,9 @@ class OdeModel {
 
   // ---- hybrid structure; the defaults describe a smooth model (one mode, no roots)
   virtual int mode_count() const { return 1; }
-  virtual std::string mode_name(int /*mode*/) const { return "smooth"; }
+  virtual std::string mode_name(int mode) const {
+    return mode_count() == 1 ? std::string("smooth") : "mode " + std::to_string(mode);
+  }
   // The number of switching functions every mode reports (unused ones must stay nonzero).
   virtual int switching_function_count() const { return 0; }
   // The mode to start an interval in, from the state and the held input.

@@ -12,7 +12,11 @@
 // crossing directions). At a root the model picks the next mode (and projects the state onto
 // the switching surface), and CVODE is re-initialised there. More than
 // max_mode_switches_per_interval switches in one call is an error (a Zeno-like chattering
-// model), never a silently truncated trajectory.
+// model), never a silently truncated trajectory. Observed on the manipulator: the paper's fixed
+// PID from [-2, 1.5, 0, 0], 60 s at rtol 1e-10, takes ~180 steps per 0.2 s interval and 2 mode
+// switches in total (joint 2 comes to rest and stays stuck once the loop has settled); the
+// NKFB22 grid sees at most 4 switches per 0.25 s interval. The hybrid solution agrees with
+// CVODE on a tanh(dbeta / 1e-7) regularisation of the sign term to ~3e-7 (tests).
 //
 // Errors: every failure throws SimulationError: wrong sizes, non-finite x0/u, negative or
 // decreasing times, invalid settings, any negative CVODE flag (too much work, too much accuracy
