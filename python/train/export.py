@@ -5,6 +5,7 @@ import copy
 import json
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +78,7 @@ def export_model(trainer) -> Path:
     assert net.input_size == weights.weights[0].shape[1]
     report = {
         "model": out.name, "system": cfg.system, "config": cfg.to_dict(),
+        "command": " ".join(["python"] + sys.argv),
         "architecture": {"input_size": trainer.arch.input_size, "hidden": trainer.arch.hidden,
                          "layers": trainer.arch.layers, "output_size": trainer.arch.output_size,
                          "output_form": trainer.arch.output_form},
