@@ -93,6 +93,17 @@ py::array_t<double> box_to_numpy(const BoxT& box) {
   return out;
 }
 
+// The box a model file was trained on, in the same (2, n) layout as the plants' boxes.
+py::array_t<double> box_to_numpy(const std::vector<double>& lower, const std::vector<double>& upper) {
+  py::array_t<double> out({std::size_t{2}, lower.size()});
+  auto r = out.mutable_unchecked<2>();
+  for (std::size_t i = 0; i < lower.size(); ++i) {
+    r(0, i) = lower[i];
+    r(1, i) = upper[i];
+  }
+  return out;
+}
+
 template <class ParamsT>
 py::dict params_to_dict(const ParamsT& p) {
   py::dict d;
@@ -294,25 +305,9 @@ PYBIND11_MODULE(pinnpid, mod) {
       .def_property_readonly("t_max", [](const LoadedMlp& m) { return m.weights.t_max; })
       .def_property_readonly("plant", [](const LoadedMlp& m) { return m.weights.plant; })
       .def_property_readonly("state_box",
-                             [](const LoadedMlp& m) {
-                               py::array_t<double> out({std::size_t{2}, m.weights.state_lower.size()});
-                               auto r = out.mutable_unchecked<2>();
-                               for (std::size_t i = 0; i < m.weights.state_lower.size(); ++i) {
-                                 r(0, i) = m.weights.state_lower[i];
-                                 r(1, i) = m.weights.state_upper[i];
-                               }
-                               return out;
-                             })
+                             [](const LoadedMlp& m) { return box_to_numpy(m.weights.state_lower, m.weights.state_upper); })
       .def_property_readonly("input_box",
-                             [](const LoadedMlp& m) {
-                               py::array_t<double> out({std::size_t{2}, m.weights.input_lower.size()});
-                               auto r = out.mutable_unchecked<2>();
-                               for (std::size_t i = 0; i < m.weights.input_lower.size(); ++i) {
-                                 r(0, i) = m.weights.input_lower[i];
-                                 r(1, i) = m.weights.input_upper[i];
-                               }
-                               return out;
-                             })
+                             [](const LoadedMlp& m) { return box_to_numpy(m.weights.input_lower, m.weights.input_upper); })
       .def(
           "forward",
           [](const LoadedMlp& m, const Array& z) {
