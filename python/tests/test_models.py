@@ -19,8 +19,18 @@ MODELS = SOURCE_DIR / "models"
 
 
 @pytest.fixture(scope="module")
+def manipulator() -> dict:
+    return evaluate_model_file(MODELS / "manipulator.pinn")
+
+
+@pytest.fixture(scope="module")
 def msd() -> dict:
     return evaluate_model_file(MODELS / "msd.pinn")
+
+
+def test_manipulator_model_shape_and_metadata() -> None:
+    net = pinnpid.Mlp.load(str(MODELS / "manipulator.pinn"))
+    assert (net.input_size, net.output_size, net.plant, net.dt, net.t_max) == (7, 4, "manipulator", 0.2, 0.25)
 
 
 def test_msd_model_shape_and_metadata() -> None:
@@ -28,12 +38,20 @@ def test_msd_model_shape_and_metadata() -> None:
     assert (net.input_size, net.output_size, net.plant, net.dt, net.t_max) == (4, 2, "msd", 0.2, 0.25)
 
 
+def test_manipulator_accuracy_on_the_nkfb22_test_trajectory(manipulator: dict) -> None:
+    case = manipulator["nkfb22_test_trajectory"]
+    alpha, beta = case["self_loop_mae"][:2]
+    assert alpha <= 1e-2 and beta <= 1e-2, f"self-loop MAE {alpha:.3e} / {beta:.3e}"
+    alpha, beta = case["per_interval_mae"][:2]
+    assert alpha <= 3e-3 and beta <= 3e-3, f"per-interval MAE {alpha:.3e} / {beta:.3e}"
+
+
 def test_msd_accuracy_on_the_40_s_self_loop(msd: dict) -> None:
     position = msd["msd_test_trajectory"]["self_loop_mae"][0]
     assert position <= 5.7e-4, f"40 s self-loop position MAE {position:.3e}"
 
 
-@pytest.mark.parametrize("name", ["msd"])
+@pytest.mark.parametrize("name", ["manipulator", "msd"])
 def test_training_report_matches_the_model(name: str) -> None:
     """The committed report's validation numbers are those of the committed weights."""
     report = json.loads((MODELS / f"{name}.json").read_text())
