@@ -70,3 +70,27 @@ def test_energy_is_exposed_and_conserved_without_friction() -> None:
     x1 = pinnpid.simulate_zoh(arm, x0, np.zeros(2), np.array([2.0]))[0]
     e0, e1 = arm.energy(x0), arm.energy(x1)
     assert abs(e1 - e0) <= 1e-7 * abs(e0)
+
+
+def test_nkfb22_grid_labels_carry_rk45_error(nkfb22_npz) -> None:
+    """Why the X/Y grid is not bounded at 1.5e-3: its labels (RK45, rtol 1e-3) are that far off.
+
+    Row 4126 (t = 0.0625 s, fast friction transient): scipy's RK45 at rtol 1e-10 and CVODE agree
+    to ~1e-9 with each other and both differ from the label by ~5.8e-2; RK45 at the labels' own
+    default tolerances reproduces the label.
+    """
+    from scipy.integrate import solve_ivp
+
+    with np.load(nkfb22_npz) as d:
+        x_grid, y_grid = d["X"], d["Y"]
+    first = (4126 // 5) * 5
+    x0, u, times = x_grid[first, 1:5], x_grid[first, 5:7], x_grid[first:first + 5, 0]
+    arm = pinnpid.TwoLinkManipulator()
+    rhs = lambda t, x: arm.f(x, u)
+    tight = solve_ivp(rhs, [0.0, 0.25], x0, t_eval=times, rtol=1e-10, atol=1e-12).y.T
+    loose = solve_ivp(rhs, [0.0, 0.25], x0, t_eval=times).y.T
+    cvode = pinnpid.simulate_zoh(arm, x0, u, times)
+    labels = y_grid[first:first + 5]
+    assert np.max(np.abs(cvode - tight)) < 1e-7
+    assert np.max(np.abs(loose - labels)) < 1e-9
+    assert np.max(np.abs(tight - labels)) > 5e-2
