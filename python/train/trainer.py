@@ -205,14 +205,14 @@ class Trainer:
         return summary
 
     def _checkpoint(self) -> None:
+        """Collective: every rank contributes its sampling RNG state, rank 0 writes the file."""
+        rng_states = [self.rng.bit_generator.state]
+        if self.distributed:
+            rng_states = [None] * self.world
+            dist.all_gather_object(rng_states, self.rng.bit_generator.state)
         if self.rank != 0:
             return
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        rng_states = [self.rng.bit_generator.state]
-        if self.distributed:
-            gathered = [None] * self.world
-            dist.all_gather_object(gathered, self.rng.bit_generator.state)
-            rng_states = gathered
         state = {"progress": self.progress, "model": self.model.state_dict(),
                  "optimizer": self.optimizer.state_dict(), "best_state": self.best_state,
                  "rng": rng_states, "data_z": self.data_z_all, "data_x": self.data_x_all,
@@ -220,12 +220,6 @@ class Trainer:
         tmp = self.checkpoint_path.with_suffix(".tmp")
         torch.save(state, tmp)
         os.replace(tmp, self.checkpoint_path)
-
-    def _gather_rng_for_checkpoint(self) -> None:
-        # all_gather_object is collective: every rank must enter it together.
-        if self.distributed and self.rank != 0:
-            gathered = [None] * self.world
-            dist.all_gather_object(gathered, self.rng.bit_generator.state)
 
     def _maybe_validate_and_checkpoint(self, loss: float, l_data: float, l_phys: float, force: bool = False) -> None:
         p = self.progress
@@ -245,10 +239,7 @@ class Trainer:
                 with open(self.run_dir / "history.jsonl", "a", encoding="utf-8") as fh:
                     fh.write(json.dumps(entry) + "\n")
         if force or p.total_iterations % cfg.checkpoint_every == 0:
-            if self.rank == 0:
-                self._checkpoint()
-            else:
-                self._gather_rng_for_checkpoint()
+            self._checkpoint()
 
     def _out_of_time(self, started: float) -> bool:
         if self.cfg.max_minutes <= 0:

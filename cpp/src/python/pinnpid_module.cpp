@@ -10,6 +10,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "pinnpid/dynamic_mlp.hpp"
@@ -50,6 +51,15 @@ Batch as_batch(const Array& a, Eigen::Index width, const char* what) {
     throw py::value_error(std::string(what) + ": expected a 1-D or 2-D array");
   }
   return b;
+}
+
+// x and u as batches of the same length (a 1-D pair is a batch of one). Callers bind the pair's
+// members to named references, not a structured binding: C++17 lambdas cannot capture those.
+std::pair<Batch, Batch> state_input_batches(const Array& x, const Array& u, Eigen::Index n, Eigen::Index m) {
+  Batch xb = as_batch(x, n, "x");
+  Batch ub = as_batch(u, m, "u");
+  if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+  return {std::move(xb), std::move(ub)};
 }
 
 py::array_t<double> to_numpy(const RowMatrix& m, bool single) {
@@ -128,9 +138,9 @@ void bind_plant_common(PyClass& cls) {
       .def(
           "f",
           [](const Plant& p, const Array& x, const Array& u) {
-            Batch xb = as_batch(x, n, "x");
-            Batch ub = as_batch(u, m, "u");
-            if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+            const std::pair<Batch, Batch> batches = state_input_batches(x, u, n, m);
+            const Batch& xb = batches.first;
+            const Batch& ub = batches.second;
             RowMatrix out(xb.rows.rows(), n);
             for (Eigen::Index k = 0; k < xb.rows.rows(); ++k) {
               const State xs = xb.rows.row(k).transpose();
@@ -143,9 +153,9 @@ void bind_plant_common(PyClass& cls) {
       .def(
           "dfdx",
           [](const Plant& p, const Array& x, const Array& u) {
-            Batch xb = as_batch(x, n, "x");
-            Batch ub = as_batch(u, m, "u");
-            if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+            const std::pair<Batch, Batch> batches = state_input_batches(x, u, n, m);
+            const Batch& xb = batches.first;
+            const Batch& ub = batches.second;
             return stacked(xb.rows.rows(), n, n, xb.single, [&](Eigen::Index k, RowMatrix& J) {
               J = p.dfdx(State(xb.rows.row(k).transpose()), Input(ub.rows.row(k).transpose()));
             });
@@ -154,9 +164,9 @@ void bind_plant_common(PyClass& cls) {
       .def(
           "dfdu",
           [](const Plant& p, const Array& x, const Array& u) {
-            Batch xb = as_batch(x, n, "x");
-            Batch ub = as_batch(u, m, "u");
-            if (xb.rows.rows() != ub.rows.rows()) throw py::value_error("x and u: batch sizes differ");
+            const std::pair<Batch, Batch> batches = state_input_batches(x, u, n, m);
+            const Batch& xb = batches.first;
+            const Batch& ub = batches.second;
             return stacked(xb.rows.rows(), n, m, xb.single, [&](Eigen::Index k, RowMatrix& J) {
               J = p.dfdu(State(xb.rows.row(k).transpose()), Input(ub.rows.row(k).transpose()));
             });
