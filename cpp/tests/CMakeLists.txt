@@ -16,6 +16,7 @@ function(pinnpid_add_gtest name)
 endfunction()
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/mlp/tests.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/controller/tests.cmake)
 if(PINNPID_BUILD_PLANTS)
   include(${CMAKE_CURRENT_SOURCE_DIR}/plants/tests.cmake)
 endif()

@@ -1,0 +1,570 @@
+// AdaptivePid: the PINN-based adaptive PID controller of the paper (problem (P6),
+// Algorithm 1), for a real-time loop.
+//
+// Each step() rolls the model out over the horizon from the measured state under the PID law,
+// evaluates the cost and its gradient with respect to the gains (adjoint sweep over the model
+// Jacobians, detail/horizon_problem.hpp), takes Adam steps projected onto the gain box (and
+// onto g(F) > 0 for a constraint), warm-started from the previous step's gains, until the gain
+// change is below tolerance, the iteration cap, or the time budget. It returns the input to
+// apply for one interval. The controller state (error integral, previous error) then advances
+// with the next *measured* state.
+//
+// Real-time contract of step(), reset() and the cost evaluation: noexcept, no heap allocation,
+// no I/O, bounded time (at most max_iterations iterations of fixed cost, and the time budget).
+// Everything is sized at construction by the template parameters:
+//   Model       a model with the interface of Mlp (Scalar, kInputSize = 1 + n + m,
+//               kOutputSize = n, Input, Output, Jacobian, Workspace, forward(z, y, ws),
+//               forward_and_jacobian(z, y, J, ws)), input z = [t, x, u].
+//   MaxHorizon  the largest horizon the controller can be configured with.
+//   Constraint  a gain constraint (gain_constraint.hpp), NoGainConstraint by default.
+//
+// Input handling (StepStatus documents each fallback): the applied input is always finite and
+// inside settings.input_box.
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+#include <Eigen/Core>
+
+#include "pinnpid/adaptive_pid_settings.hpp"
+#include "pinnpid/detail/horizon_problem.hpp"
+#include "pinnpid/detail/input_saturation.hpp"
+#include "pinnpid/gain_constraint.hpp"
+#include "pinnpid/step_status.hpp"
+
+#if PINNPID_HAS_SETUP_API
+#include <stdexcept>
+#include <string>
+#endif
+
+namespace pinnpid {
+
+template <class Model, int MaxHorizon = 20, class Constraint = NoGainConstraint>
+class AdaptivePid {
+  using Problem = detail::HorizonProblem<Model, MaxHorizon, Constraint>;
+
+ public:
+  using Scalar = typename Model::Scalar;
+  static constexpr int kStateSize = Problem::N;
+  static constexpr int kInputSize = Problem::M;
+  static constexpr int kMaxHorizon = MaxHorizon;
+  static constexpr int kMaxGains = Problem::kMaxGains;
+  static constexpr int kMaxParameters = Problem::kMaxParameters;
+
+  using Settings = AdaptivePidSettings<Scalar, kStateSize, kInputSize>;
+  using State = Eigen::Matrix<Scalar, kStateSize, 1>;
+  using InputVector = Eigen::Matrix<Scalar, kInputSize, 1>;
+  using GainVector = typename Settings::GainVector;
+  using ParameterVector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxParameters, 1>;
+  using StateTrajectory = Eigen::Matrix<Scalar, kStateSize, MaxHorizon + 1>;
+  using InputTrajectory = Eigen::Matrix<Scalar, kInputSize, MaxHorizon>;
+
+  struct StepResult {
+    InputVector input = InputVector::Zero();  // apply for one interval: finite, inside input_box
+    GainVector gains;                          // the gains of this step (F order, see GainStructure)
+    // Prediction at the returned gains: columns 0..horizon of the states (column 0 the
+    // measured state), 0..horizon-1 of the inputs (optimiser saturation). Only the first
+    // `horizon` columns are meaningful.
+    StateTrajectory predicted_states = StateTrajectory::Zero();
+    InputTrajectory predicted_inputs = InputTrajectory::Zero();
+    int horizon = 0;
+    Scalar cost = std::numeric_limits<Scalar>::quiet_NaN();  // (P6) at the returned gains; NaN if skipped
+    int iterations = 0;      // Adam iterations taken
+    double compute_us = 0.0;  // wall time of step() (0 in deterministic mode)
+    StepStatus status = StepStatus::kInvalidSettings;
+    Termination termination = Termination::kSkipped;
+    std::uint32_t faults = 0;  // status_bit() of every condition that applied
+
+    bool has(StepStatus s) const noexcept { return (faults & status_bit(s)) != 0; }
+  };
+
+  // Setup time. `model` and `constraint` must outlive the controller. With exceptions enabled
+  // an inconsistent `settings` throws std::invalid_argument naming the problem; without, the
+  // controller is built inert: settings_error() says why and every step() returns
+  // kInvalidSettings with the initial input.
+  AdaptivePid(const Model& model, const Settings& settings, const Constraint& constraint = Constraint())
+      : model_(&model), settings_(settings), constraint_(constraint) {
+    error_ = check(settings_);
+#if PINNPID_HAS_SETUP_API
+    if (error_) throw std::invalid_argument(std::string("AdaptivePid settings: ") + error_);
+#endif
+    if (!error_) problem_.configure(*model_, settings_, constraint_);
+    reset();
+  }
+
+  // nullptr when the settings are consistent, otherwise what is wrong.
+  const char* settings_error() const noexcept { return error_; }
+  const Settings& settings() const noexcept { return settings_; }
+  int gain_count() const noexcept { return Problem::gain_count(settings_); }
+  // Optimisation variables: gain_count(), times the horizon for GainSchedule::kPerStep.
+  int parameter_count() const noexcept { return problem_.parameters(); }
+  int horizon() const noexcept { return problem_.horizon(); }
+
+  // Forget the controller state and return to the initial gains (for example before a new run).
+  void reset() noexcept {
+    has_previous_ = false;
+    has_reference_ = false;
+    gap_ = 1;
+    x_previous_.setZero();
+    r_previous_.setZero();
+    integral_.setZero();
+    last_reference_.setZero();
+    input_previous_ = settings_.input_box.clamp(settings_.initial_input);
+    output_previous_ = input_previous_;
+    const int p = error_ ? 0 : gain_count();
+    const int n_parameters = error_ ? 0 : parameter_count();
+    parameters_.resize(n_parameters);
+    last_good_gains_.resize(p);
+    if (p > 0) {
+      GainVector start = settings_.initial_gains.size() == p
+                             ? GainVector(settings_.initial_gains)
+                             : GainVector(Scalar(0.5) * (settings_.gain_lower + settings_.gain_upper));
+      last_good_gains_ = start;
+      for (int k = 0; k < n_parameters / p; ++k) parameters_.segment(k * p, p) = start;
+    }
+    moment1_.setZero(n_parameters);
+    moment2_.setZero(n_parameters);
+    adam_step_ = 0;
+    result_ = StepResult();
+    result_.gains = last_good_gains_;
+  }
+
+  // One control step at the measured state `measured` (the state at the start of this
+  // interval) with the reference window `reference` (n rows; column j is x_ref at j intervals
+  // ahead, for j = 0..horizon; fewer columns hold the last one, so one column is a constant
+  // reference). Returns the result, valid until the next call.
+  template <typename Derived>
+  const StepResult& step(const State& measured, const Eigen::MatrixBase<Derived>& reference) noexcept {
+    static_assert(Derived::RowsAtCompileTime == kStateSize || Derived::RowsAtCompileTime == Eigen::Dynamic,
+                  "the reference window needs one row per state coordinate");
+    const bool timed = !settings_.deterministic && settings_.clock.valid();
+    const std::int64_t start_ns = timed ? settings_.clock.now() : 0;
+    StepResult& out = result_;
+    out.iterations = 0;
+    out.faults = 0;
+    out.cost = std::numeric_limits<Scalar>::quiet_NaN();
+    out.termination = Termination::kSkipped;
+    out.horizon = problem_.horizon();
+
+    if (error_ || reference.rows() != kStateSize || reference.cols() < 1) {
+      out.faults |= status_bit(StepStatus::kInvalidSettings);
+      out.input = settings_.input_box.clamp(settings_.initial_input);
+      return finish(out, start_ns, timed);
+    }
+    if (!measured.allFinite()) {
+      // Sensor fault: hold the last input, leave the controller state for the next good sample.
+      out.faults |= status_bit(StepStatus::kNonFiniteMeasurement);
+      out.input = input_previous_;
+      out.gains = last_good_gains_;
+      hold_prediction(out);
+      ++gap_;
+      return finish(out, start_ns, timed);
+    }
+    if (!load_reference(measured, reference)) out.faults |= status_bit(StepStatus::kNonFiniteReference);
+    prepare_initial_conditions(measured);
+
+    if (!in_domain(measured)) {
+      out.faults |= status_bit(StepStatus::kMeasurementOutOfDomain);
+      apply_fallback(out);
+      return finish(out, start_ns, timed);
+    }
+
+    optimise(out, start_ns, timed);
+    return finish(out, start_ns, timed);
+  }
+
+  // The horizon cost at `parameters` (parameter_count() entries) for the measured state and
+  // reference as step() would see them now, without changing the controller; also its
+  // gradient when `gradient` is not null. The barrier uses rho. For tests and analysis.
+  template <typename Derived>
+  Scalar cost(const State& measured, const Eigen::MatrixBase<Derived>& reference, const Scalar* parameters,
+              Scalar* gradient = nullptr, double rho = 1.0) noexcept {
+    if (error_) return std::numeric_limits<Scalar>::quiet_NaN();
+    load_reference(measured, reference);
+    prepare_initial_conditions(measured);
+    return problem_.evaluate(parameters, Scalar(1.0 / rho), gradient);
+  }
+
+  // The optimisation variables after the last step (warm start of the next one).
+  const ParameterVector& parameters() const noexcept { return parameters_; }
+  const State& integral_error() const noexcept { return integral_; }
+  // The rollout of the last evaluation (step() or cost()): states 0..horizon, inputs
+  // 0..horizon-1 (optimiser saturation).
+  const State& predicted_state(int j) const noexcept { return problem_.predicted_state(j); }
+  const InputVector& predicted_input(int j) const noexcept { return problem_.predicted_input(j); }
+
+ private:
+  static const char* check(const Settings& s) noexcept {
+    const int p = Problem::gain_count(s);
+    if (s.horizon < 1 || s.horizon > MaxHorizon) return "horizon must be in 1..MaxHorizon";
+    if (!(s.dt > Scalar(0)) || !std::isfinite(static_cast<double>(s.dt))) return "dt must be positive and finite";
+    if (s.gain_structure == GainStructure::kPerCoordinate && kInputSize > kStateSize) {
+      return "kPerCoordinate needs at most as many inputs as states";
+    }
+    if (s.gain_structure == GainStructure::kPerCoordinate && s.derivative_signal == DerivativeSignal::kVelocityError &&
+        kStateSize != 2 * kInputSize) {
+      return "kVelocityError needs a state [positions; velocities] with n == 2 m";
+    }
+    if (s.gain_lower.size() != p || s.gain_upper.size() != p) {
+      return "gain_lower and gain_upper need one entry per gain (3 m for kPerCoordinate, 3 n m for kFullMatrix)";
+    }
+    if (!s.gain_lower.allFinite() || !s.gain_upper.allFinite() || !(s.gain_lower.array() <= s.gain_upper.array()).all()) {
+      return "the gain box must be finite with gain_lower <= gain_upper";
+    }
+    if (s.initial_gains.size() != 0 && s.initial_gains.size() != p) return "initial_gains must be empty or have one entry per gain";
+    if (s.initial_gains.size() == p &&
+        !((s.initial_gains.array() >= s.gain_lower.array()).all() && (s.initial_gains.array() <= s.gain_upper.array()).all())) {
+      return "initial_gains must lie in the gain box";
+    }
+    if (!s.input_box.lower.allFinite() || !s.input_box.upper.allFinite() ||
+        !(s.input_box.lower.array() < s.input_box.upper.array()).all()) {
+      return "the input box must be finite with lower < upper";
+    }
+    if (!s.initial_input.allFinite()) return "initial_input must be finite";
+    if (!(s.state_weight.array() >= Scalar(0)).all() || !(s.terminal_weight.array() >= Scalar(0)).all() ||
+        !(s.input_weight.array() >= Scalar(0)).all() || !s.state_weight.allFinite() || !s.terminal_weight.allFinite() ||
+        !s.input_weight.allFinite()) {
+      return "the weights Q, Q_T and R must be finite and non-negative";
+    }
+    if (!(s.regularization_weight >= Scalar(0))) return "regularization_weight must be non-negative";
+    if (s.saturation == InputSaturation::kSmooth && !(s.saturation_width > Scalar(0))) {
+      return "saturation_width must be positive for kSmooth";
+    }
+    if (!(s.adam.learning_rate > 0.0) || !(s.adam.beta1 >= 0.0 && s.adam.beta1 < 1.0) ||
+        !(s.adam.beta2 >= 0.0 && s.adam.beta2 < 1.0) || !(s.adam.epsilon > 0.0)) {
+      return "Adam needs learning_rate > 0, beta1 and beta2 in [0, 1), epsilon > 0";
+    }
+    if (s.max_iterations < 0) return "max_iterations must be non-negative";
+    if (!(s.gain_tolerance >= Scalar(0))) return "gain_tolerance must be non-negative";
+    if (!(s.budget_us >= 0.0) || !(s.budget_margin >= 0.0)) return "budget_us and budget_margin must be non-negative";
+    if (!s.deterministic && !s.clock.valid()) return "a timed controller needs a clock (or deterministic = true)";
+    if (!(s.domain_margin >= Scalar(0))) return "domain_margin must be non-negative";
+    if (!(s.integral_limit > Scalar(0))) return "integral_limit must be positive";
+    if (Constraint::kActive) {
+      if (!(s.barrier.rho_start > 0.0 && s.barrier.rho_end > 0.0) || s.barrier.iterations < 0) {
+        return "the barrier needs rho_start, rho_end > 0 and iterations >= 0";
+      }
+    }
+    return nullptr;
+  }
+
+  // Copies the reference window into the problem, replacing non-finite entries (StepStatus::
+  // kNonFiniteReference). Returns false if it replaced any.
+  template <typename Derived>
+  bool load_reference(const State& measured, const Eigen::MatrixBase<Derived>& reference) noexcept {
+    auto& columns = problem_.reference();
+    const int available = static_cast<int>(reference.cols());
+    bool clean = true;
+    for (int j = 0; j <= problem_.horizon(); ++j) {
+      const int source = j < available ? j : available - 1;
+      for (int i = 0; i < kStateSize; ++i) {
+        Scalar value = static_cast<Scalar>(reference(i, source));
+        if (!std::isfinite(static_cast<double>(value))) {
+          clean = false;
+          value = j > 0 ? columns(i, j - 1) : (has_reference_ ? last_reference_(i) : measured(i));
+        }
+        columns(i, j) = value;
+      }
+    }
+    return clean;
+  }
+
+  // e_int_0 and e_deri_0 from the stored controller state and the new measurement (nothing is
+  // stored here; commit() does that once the step is decided).
+  void prepare_initial_conditions(const State& measured) noexcept {
+    const auto& columns = problem_.reference();
+    problem_.initial_state() = measured;
+    const Scalar dt = settings_.dt;
+    if (!has_previous_) {
+      // e_deri_0 = (x_ref_0 - x_ref_init) / dT - d/dt phi(0, x_0, u_init), with u_init the
+      // input held before the first step (the true first input is not known yet).
+      typename Model::Input z;
+      typename Model::Output y;
+      z(0) = Scalar(0);
+      z.template segment<kStateSize>(1) = measured;
+      z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
+      model_->forward_and_jacobian(z, y, jacobian_, workspace_);
+      problem_.initial_integral().setZero();
+      problem_.initial_derivative() = (columns.col(0) - settings_.reference_init) / dt - jacobian_.col(0);
+      return;
+    }
+    // Trapezoid on the measured errors over the (gap_ intervals long) last interval, with the
+    // reference of its start held.
+    const Scalar span = dt * Scalar(gap_);
+    const State error_now = columns.col(0) - measured;
+    const State error_before = r_previous_ - x_previous_;
+    const State increment = Scalar(0.5) * span * ((r_previous_ - x_previous_) + (r_previous_ - measured));
+    State integral = integral_;
+    for (int l = 0; l < kStateSize; ++l) {
+      if (!(settings_.anti_windup && winds_up(l, increment(l)))) integral(l) += increment(l);
+      integral(l) = detail::safe_clip(integral(l), -settings_.integral_limit, settings_.integral_limit, Scalar(0));
+    }
+    problem_.initial_integral() = integral;
+    problem_.initial_derivative() = (error_now - error_before) / span;
+  }
+
+  // Whether adding `increment` to e_int of coordinate l would push an input that saturated in
+  // the last step further out, with the gains of the last step.
+  bool winds_up(int l, Scalar increment) const noexcept {
+    const int p = gain_count();
+    for (int a = 0; a < p; ++a) {
+      if (problem_.col(a) != kStateSize + l) continue;
+      const int i = problem_.row(a);
+      const Scalar push = last_good_gains_(a) * increment;
+      if (output_previous_(i) > settings_.input_box.upper(i) && push > Scalar(0)) return true;
+      if (output_previous_(i) < settings_.input_box.lower(i) && push < Scalar(0)) return true;
+    }
+    return false;
+  }
+
+  bool in_domain(const State& x) const noexcept {
+    const State margin = settings_.domain_margin * (settings_.state_domain.upper - settings_.state_domain.lower);
+    for (int i = 0; i < kStateSize; ++i) {
+      // An infinite box (no domain) has an infinite or NaN margin: treat as unbounded.
+      const Scalar lo = settings_.state_domain.lower(i), hi = settings_.state_domain.upper(i);
+      if (!std::isfinite(static_cast<double>(lo)) || !std::isfinite(static_cast<double>(hi))) continue;
+      if (x(i) < lo - margin(i) || x(i) > hi + margin(i)) return false;
+    }
+    return true;
+  }
+
+  Scalar inverse_rho(int iteration) const noexcept {
+    if (!Constraint::kActive) return Scalar(0);
+    const int length = settings_.barrier.iterations > 0 ? settings_.barrier.iterations : settings_.max_iterations;
+    const double fraction = length > 1 ? static_cast<double>(iteration < length ? iteration : length - 1) / (length - 1) : 1.0;
+    const double rho = settings_.barrier.rho_start + (settings_.barrier.rho_end - settings_.barrier.rho_start) * fraction;
+    return Scalar(1.0 / rho);
+  }
+
+  // Warm start: shift a per-step sequence by one step; make every gain vector feasible.
+  void warm_start() noexcept {
+    const int p = gain_count();
+    const int vectors = problem_.gain_vectors();
+    if (settings_.gain_schedule == GainSchedule::kPerStep && vectors > 1) {
+      for (int k = 0; k + 1 < vectors; ++k) parameters_.segment(k * p, p) = parameters_.segment((k + 1) * p, p);
+    }
+    for (int k = 0; k < vectors; ++k) make_feasible(parameters_.data() + k * p);
+    if (settings_.adam.reset_moments_each_step) {
+      moment1_.setZero();
+      moment2_.setZero();
+      adam_step_ = 0;
+    }
+  }
+
+  // Moves infeasible gains towards the initial gains (feasible by check()) until g > 0.
+  void make_feasible(Scalar* gains) const noexcept {
+    if (!Constraint::kActive || problem_.feasible(gains)) return;
+    const int p = gain_count();
+    std::array<Scalar, static_cast<std::size_t>(kMaxGains)> anchor{};
+    for (int a = 0; a < p; ++a) {
+      anchor[static_cast<std::size_t>(a)] = settings_.initial_gains.size() == p
+                                                ? settings_.initial_gains(a)
+                                                : Scalar(0.5) * (settings_.gain_lower(a) + settings_.gain_upper(a));
+    }
+    Scalar weight = Scalar(0.5);
+    std::array<Scalar, static_cast<std::size_t>(kMaxGains)> trial{};
+    for (int attempt = 0; attempt < 40; ++attempt, weight *= Scalar(0.5)) {
+      for (int a = 0; a < p; ++a) {
+        trial[static_cast<std::size_t>(a)] = weight * gains[a] + (Scalar(1) - weight) * anchor[static_cast<std::size_t>(a)];
+      }
+      if (problem_.feasible(trial.data())) break;
+    }
+    for (int a = 0; a < p; ++a) gains[a] = problem_.feasible(trial.data()) ? trial[static_cast<std::size_t>(a)] : anchor[static_cast<std::size_t>(a)];
+  }
+
+  // One projected Adam step in place; returns the largest gain change.
+  Scalar adam_update() noexcept {
+    const int count = problem_.parameters();
+    const int p = gain_count();
+    ++adam_step_;
+    const double b1 = settings_.adam.beta1, b2 = settings_.adam.beta2;
+    const Scalar correction1 = Scalar(1.0 - std::pow(b1, adam_step_));
+    const Scalar correction2 = Scalar(1.0 - std::pow(b2, adam_step_));
+    const Scalar lr = Scalar(settings_.adam.learning_rate), eps = Scalar(settings_.adam.epsilon);
+    for (int a = 0; a < count; ++a) {
+      const Scalar g = gradient_(a);
+      moment1_(a) = Scalar(b1) * moment1_(a) + Scalar(1.0 - b1) * g;
+      moment2_(a) = Scalar(b2) * moment2_(a) + Scalar(1.0 - b2) * g * g;
+      const Scalar step = lr * (moment1_(a) / correction1) / (std::sqrt(moment2_(a) / correction2) + eps);
+      const int gain = a % p;
+      candidate_(a) = detail::safe_clip(parameters_(a) - step, settings_.gain_lower(gain), settings_.gain_upper(gain),
+                                        parameters_(a));
+    }
+    if (Constraint::kActive) {
+      // Backtrack each gain vector towards its (feasible) previous value until g > 0.
+      for (int k = 0; k < problem_.gain_vectors(); ++k) {
+        Scalar* trial = candidate_.data() + k * p;
+        const Scalar* previous = parameters_.data() + k * p;
+        int halvings = 0;
+        while (!problem_.feasible(trial) && halvings < 30) {
+          for (int a = 0; a < p; ++a) trial[a] = Scalar(0.5) * (trial[a] + previous[a]);
+          ++halvings;
+        }
+        if (!problem_.feasible(trial)) {
+          for (int a = 0; a < p; ++a) trial[a] = previous[a];
+        }
+      }
+    }
+    Scalar change = Scalar(0);
+    for (int a = 0; a < count; ++a) {
+      const Scalar d = std::fabs(candidate_(a) - parameters_(a));
+      change = d > change ? d : change;
+      parameters_(a) = candidate_(a);
+    }
+    return change;
+  }
+
+  static std::int64_t recent_max(const std::array<std::int64_t, 8>& history) noexcept {
+    std::int64_t m = 0;
+    for (std::int64_t value : history) m = value > m ? value : m;
+    return m;
+  }
+
+  void optimise(StepResult& out, std::int64_t start_ns, bool timed) noexcept {
+    warm_start();
+    const int count = problem_.parameters();
+    gradient_.resize(count);
+    candidate_.resize(count);
+    start_parameters_ = parameters_;
+    const std::int64_t budget_ns = static_cast<std::int64_t>(settings_.effective_budget_us() * 1e3);
+    const double grow = 1.0 + settings_.budget_margin;
+    out.termination = Termination::kIterationLimit;
+    bool finite = true;
+    int iteration = 0;
+    for (; iteration < settings_.max_iterations; ++iteration) {
+      std::int64_t before = 0;
+      if (timed) {
+        before = settings_.clock.now();
+        const double need = grow * static_cast<double>(recent_max(iteration_ns_) + recent_max(final_ns_));
+        if (static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
+          out.termination = Termination::kBudgetExhausted;
+          break;
+        }
+      }
+      const Scalar c = problem_.evaluate(parameters_.data(), inverse_rho(iteration), gradient_.data());
+      if (!std::isfinite(static_cast<double>(c)) || !gradient_.allFinite()) {
+        finite = false;
+        break;
+      }
+      const Scalar change = adam_update();
+      if (timed) record(iteration_ns_, iteration_slot_, settings_.clock.now() - before);
+      if (change < settings_.gain_tolerance) {
+        ++iteration;
+        out.termination = Termination::kConverged;
+        break;
+      }
+    }
+    out.iterations = iteration;
+
+    const std::int64_t before_final = timed ? settings_.clock.now() : 0;
+    const int last = iteration > 0 ? iteration - 1 : 0;
+    const Scalar c = finite ? problem_.evaluate(parameters_.data(), inverse_rho(last), nullptr)
+                            : std::numeric_limits<Scalar>::quiet_NaN();
+    InputVector output;
+    problem_.pid_output(problem_.gains_of(parameters_.data(), 0), problem_.initial_error_vector(), output);
+    if (timed) record(final_ns_, final_slot_, settings_.clock.now() - before_final);
+    bool prediction_finite = std::isfinite(static_cast<double>(c)) && output.allFinite();
+    for (int j = 0; j <= problem_.horizon() && prediction_finite; ++j) prediction_finite = problem_.predicted_state(j).allFinite();
+    if (!prediction_finite) {
+      out.faults |= status_bit(StepStatus::kNonFiniteInputRejected);
+      parameters_ = start_parameters_;
+      apply_fallback(out);
+      return;
+    }
+    out.cost = c;
+    bool prediction_in_domain = true;
+    for (int j = 0; j <= problem_.horizon(); ++j) {
+      out.predicted_states.col(j) = problem_.predicted_state(j);
+      if (j > 0 && !in_domain(problem_.predicted_state(j))) prediction_in_domain = false;
+    }
+    for (int j = 0; j < problem_.horizon(); ++j) out.predicted_inputs.col(j) = problem_.predicted_input(j);
+    if (!prediction_in_domain) out.faults |= status_bit(StepStatus::kPredictionOutOfDomain);
+    const int p = gain_count();
+    last_good_gains_ = parameters_.head(p);
+    apply(out, output);
+  }
+
+  // The PID law with the last good gains on the measured error, clamped.
+  void apply_fallback(StepResult& out) noexcept {
+    InputVector output;
+    problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
+    hold_prediction(out);
+    apply(out, output);
+  }
+
+  // Clamps and applies `output` (the PID output v), and commits the controller state.
+  void apply(StepResult& out, const InputVector& output) noexcept {
+    const auto& box = settings_.input_box;
+    const InputVector fallback = input_previous_;
+    for (int i = 0; i < kInputSize; ++i) out.input(i) = detail::safe_clip(output(i), box.lower(i), box.upper(i), fallback(i));
+    out.gains = last_good_gains_;
+    x_previous_ = problem_.initial_state();
+    r_previous_ = problem_.reference().col(0);
+    last_reference_ = r_previous_;
+    has_reference_ = true;
+    integral_ = problem_.initial_integral();
+    input_previous_ = out.input;
+    for (int i = 0; i < kInputSize; ++i) output_previous_(i) = std::isfinite(static_cast<double>(output(i))) ? output(i) : out.input(i);
+    has_previous_ = true;
+    gap_ = 1;
+  }
+
+  void hold_prediction(StepResult& out) const noexcept {
+    const State held = has_previous_ ? x_previous_ : State::Zero();
+    for (int j = 0; j <= MaxHorizon; ++j) out.predicted_states.col(j) = held;
+    out.predicted_inputs.setZero();
+    for (int j = 0; j < MaxHorizon; ++j) out.predicted_inputs.col(j) = input_previous_;
+  }
+
+  static void record(std::array<std::int64_t, 8>& history, int& slot, std::int64_t value) noexcept {
+    history[static_cast<std::size_t>(slot)] = value;
+    slot = (slot + 1) % 8;
+  }
+
+  const StepResult& finish(StepResult& out, std::int64_t start_ns, bool timed) noexcept {
+    if (out.termination != Termination::kSkipped) out.faults |= status_bit(status_of(out.termination));
+    out.status = most_severe(out.faults);
+    out.compute_us = timed ? 1e-3 * static_cast<double>(settings_.clock.now() - start_ns) : 0.0;
+    return out;
+  }
+
+  const Model* model_;
+  Settings settings_;
+  Constraint constraint_;
+  const char* error_ = nullptr;
+  Problem problem_;
+  typename Model::Workspace workspace_;
+  typename Model::Jacobian jacobian_;
+
+  // Controller state.
+  bool has_previous_ = false;
+  bool has_reference_ = false;
+  int gap_ = 1;
+  State x_previous_ = State::Zero();
+  State r_previous_ = State::Zero();
+  State integral_ = State::Zero();
+  State last_reference_ = State::Zero();
+  InputVector input_previous_ = InputVector::Zero();
+  InputVector output_previous_ = InputVector::Zero();
+  GainVector last_good_gains_;
+
+  // Optimiser state.
+  ParameterVector parameters_;
+  ParameterVector start_parameters_;
+  ParameterVector gradient_;
+  ParameterVector candidate_;
+  ParameterVector moment1_;
+  ParameterVector moment2_;
+  int adam_step_ = 0;
+  std::array<std::int64_t, 8> iteration_ns_{};
+  std::array<std::int64_t, 8> final_ns_{};
+  int iteration_slot_ = 0;
+  int final_slot_ = 0;
+
+  StepResult result_;
+};
+
+}  // namespace pinnpid

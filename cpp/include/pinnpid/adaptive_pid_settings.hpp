@@ -1,0 +1,162 @@
+// Settings of AdaptivePid: every option in one struct, with the paper's values as defaults
+// where the paper gives one. Freestanding: no heap, no exceptions, no I/O.
+#pragma once
+
+#include <limits>
+
+#include <Eigen/Core>
+
+#include "pinnpid/clock.hpp"
+#include "pinnpid/plants/box.hpp"
+
+namespace pinnpid {
+
+// Which entries of the m x 3n gain matrix F (u = F E, E = [e; e_int; e_deri]) are optimised.
+enum class GainStructure : int {
+  // Kp, Ki, Kd for each actuated coordinate i = 0..m-1, acting on state coordinate i (the
+  // paper's case studies: joint angles, MSD position). p = 3 m gains, ordered
+  // [Kp_0..Kp_{m-1}, Ki_0..Ki_{m-1}, Kd_0..Kd_{m-1}]. Needs m <= n.
+  kPerCoordinate = 0,
+  // Every entry of F, row-major: p = 3 n m gains.
+  kFullMatrix = 1,
+};
+
+// What the derivative gain of kPerCoordinate multiplies.
+enum class DerivativeSignal : int {
+  // e_deri, the paper's backward difference (e_k - e_{k-1}) / dT of the error, initialised by
+  // e_deri_0 = (x_ref_0 - x_ref_init) / dT - d/dt phi(0, x_0, u_init).
+  kErrorDifference = 0,
+  // The velocity error x_ref[m + i] - x[m + i] of coordinate i (needs n == 2 m, state ordered
+  // [positions; velocities]): a derivative on the measured velocity, free of the one-step lag
+  // and of the derivative kick at reference steps.
+  kVelocityError = 1,
+};
+
+// How the gains vary over the prediction horizon.
+enum class GainSchedule : int {
+  // One gain vector held over the whole horizon (the paper's PID gains).
+  kHeld = 0,
+  // A gain vector per horizon step; the one of step 0 is applied. p * horizon parameters.
+  kPerStep = 1,
+  // The paper's literal segment-wise variant: one gain vector, optimised for the one-step-ahead
+  // cost J(e_1, u_0) dT + mu Theta(F) (horizon 1, terminal weight dT Q; the stage cost of the
+  // measured e_0 is a constant). `horizon` and `terminal_weight` are ignored.
+  kOneStepAhead = 2,
+};
+
+// Quadrature of the integral of (x_ref_j - phi(tau, x_j, u_j)) over one interval, for e_int.
+// phi(0, x_j, u_j) is taken as x_j (exact for kInitialStateResidual models).
+enum class Quadrature : int {
+  // Endpoints x_j and phi(dT) = x_{j+1}, both already computed: no extra model evaluation.
+  kTrapezoid = 0,
+  // Adds the midpoint phi(dT / 2): one more model evaluation (and Jacobian) per horizon step.
+  kSimpson = 1,
+};
+
+// Saturation of the PID output v = F E to the input box inside the optimiser's rollout. The
+// applied input is always the hard clip of v.
+enum class InputSaturation : int {
+  // Hard clip: the gradient through a saturated input is zero.
+  kHard = 0,
+  // u = lo + s softplus((v - lo) / s) - s softplus((v - hi) / s): the identity to within
+  // s e^{-d/s} at distance d from a bound, smooth, so the optimiser sees the bound coming
+  // (s = saturation_width * half-width of the box).
+  kSmooth = 1,
+};
+
+struct AdamSettings {
+  double learning_rate = 1e-2;
+  double beta1 = 0.9;
+  double beta2 = 0.999;
+  double epsilon = 1e-7;
+  // Zero the moment estimates at the start of every step (the paper's m = v = 0). Otherwise
+  // they carry over with the warm-started gains.
+  bool reset_moments_each_step = true;
+};
+
+// The log barrier of a GainConstraint, Theta = ||F||^2 - (1/rho) log g(F), with rho moving
+// linearly from rho_start to rho_end over `iterations` Adam iterations of a step (the paper:
+// 1e4 -> 1e-3 over the optimisation iterations), then staying at rho_end.
+struct BarrierSettings {
+  double rho_start = 1e4;
+  double rho_end = 1e-3;
+  int iterations = 0;  // 0: max_iterations
+};
+
+template <typename Scalar, int N, int M>
+struct AdaptivePidSettings {
+  static constexpr int kStateSize = N;
+  static constexpr int kInputSize = M;
+  static constexpr int kMaxGains = 3 * N * M;
+  using StateVector = Eigen::Matrix<Scalar, N, 1>;
+  using InputVector = Eigen::Matrix<Scalar, M, 1>;
+  // Storage for up to kMaxGains entries, used as a runtime-sized vector: never on the heap.
+  using GainVector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxGains, 1>;
+
+  // ---- the problem (P6) ----------------------------------------------------------------------
+  int horizon = 20;         // prediction steps T, at most the controller's MaxHorizon
+  Scalar dt = Scalar(0.2);  // control interval dT [s]; must be the model's
+  StateVector state_weight = StateVector::Ones();      // diagonal of Q
+  InputVector input_weight = InputVector::Constant(Scalar(0.01));  // diagonal of R
+  StateVector terminal_weight = StateVector::Ones();   // diagonal of Q_T
+  Scalar regularization_weight = Scalar(1);           // mu
+  StateVector reference_init = StateVector::Zero();    // x_ref_init of e_deri_0
+
+  GainStructure gain_structure = GainStructure::kPerCoordinate;
+  DerivativeSignal derivative_signal = DerivativeSignal::kErrorDifference;
+  GainSchedule gain_schedule = GainSchedule::kHeld;
+  Quadrature quadrature = Quadrature::kTrapezoid;
+  InputSaturation saturation = InputSaturation::kSmooth;
+  Scalar saturation_width = Scalar(0.02);  // s of kSmooth, as a fraction of the box half-width
+
+  // The actuator's input set U: the applied input is clipped to it.
+  Box<Scalar, M> input_box{InputVector::Constant(Scalar(-1)), InputVector::Constant(Scalar(1))};
+  // The gain box: after each Adam step every gain is clipped to [gain_lower, gain_upper].
+  // Sizes must equal the gain count of gain_structure (3 m or 3 n m).
+  GainVector gain_lower;
+  GainVector gain_upper;
+  // Gains of the first step and after reset(). Empty: the centre of the gain box.
+  GainVector initial_gains;
+  // Input held before the first good step and on kInvalidSettings (clamped to input_box).
+  InputVector initial_input = InputVector::Zero();
+
+  // ---- the model's domain --------------------------------------------------------------------
+  // The model's training box (read from the weight file by default_settings()). A measured
+  // state outside it, widened on each side by domain_margin times its width, triggers the
+  // kMeasurementOutOfDomain fallback; a predicted state there flags kPredictionOutOfDomain.
+  Box<Scalar, N> state_domain{StateVector::Constant(-std::numeric_limits<Scalar>::infinity()),
+                              StateVector::Constant(std::numeric_limits<Scalar>::infinity())};
+  Scalar domain_margin = Scalar(0.05);
+
+  // ---- integral state ------------------------------------------------------------------------
+  // Conditional integration: an increment of the measured error integral is dropped for a
+  // coordinate whose Ki contribution would push an input that saturated in the last step
+  // further into saturation.
+  bool anti_windup = true;
+  // |e_int| of the controller state is clamped to this, per coordinate.
+  Scalar integral_limit = std::numeric_limits<Scalar>::infinity();
+
+  // ---- the optimiser -------------------------------------------------------------------------
+  AdamSettings adam;
+  BarrierSettings barrier;
+  int max_iterations = 16000;         // the paper's cap for the manipulator
+  Scalar gain_tolerance = Scalar(1e-6);  // converged when max |F^(i) - F^(i-1)| < this
+
+  // ---- the time budget -----------------------------------------------------------------------
+  // step() returns within budget_us microseconds of its start: before each iteration it
+  // estimates the cost of that iteration plus the final evaluation (the largest of the last
+  // few measured, times 1 + budget_margin) and stops if they would overrun. At least one
+  // iteration runs as long as its estimate fits. 0: 10 % of dt.
+  double budget_us = 0.0;
+  double budget_margin = 0.25;
+  // Deterministic mode: the clock is never read; only max_iterations and gain_tolerance stop
+  // the optimiser, so equal inputs give bit-identical results. compute_us is then 0.
+  bool deterministic = false;
+  ClockSource clock = steady_clock_source();
+
+  double effective_budget_us() const noexcept {
+    return budget_us > 0.0 ? budget_us : 1e5 * static_cast<double>(dt);  // 10 % of dt [us]
+  }
+};
+
+}  // namespace pinnpid

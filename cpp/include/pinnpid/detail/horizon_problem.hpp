@@ -1,0 +1,304 @@
+// The horizon cost of (P6) and its gradient with respect to the gains: the self-loop rollout of
+// the model under the PID law, and a hand-written adjoint (reverse) sweep that reuses the
+// model Jacobians of the rollout. All storage is fixed-size and lives in the object.
+//
+// Rollout, j = 0..T-1 (x_0, e_int_0, e_deri_0 given; r_j the reference columns):
+//   e_j = r_j - x_j,  E_j = [e_j; e_int_j; e_deri_j],  v_j = F_j E_j,  u_j = sat(v_j)
+//   x_{j+1} = phi(dT, x_j, u_j)
+//   e_int_{j+1} = e_int_j + dT r_j - sum_q w_q phi(tau_q, x_j, u_j)   (quadrature, phi(0) = x_j)
+//   e_deri_{j+1} = (e_{j+1} - e_j) / dT
+// Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T, with
+// Theta(F) = ||F||^2 - (1/rho) log g(F) when a constraint is active.
+//
+// Adjoint: with (gx, gi, gd) = dC/d(x_{j+1}, e_int_{j+1}, e_deri_{j+1}), the adjoint of the
+// model output phi(dT) is gy = gx - gd/dT - w_end gi, and
+//   dC/dx_j     = A_j' gy + gd/dT - w_0 gi - dT Q e_j - gE_e
+//   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d,   dC/du_j = B_j' gy + dT R u_j (+ midpoint)
+//   dC/dv_j = sat'(v_j) dC/du_j,  gE = F_j' dC/dv_j,  dC/dF_j = dC/dv_j E_j' + mu dTheta/dF_j
+// where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian.
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Core>
+
+#include "pinnpid/adaptive_pid_settings.hpp"
+#include "pinnpid/detail/input_saturation.hpp"
+
+namespace pinnpid {
+namespace detail {
+
+template <class Model, int MaxHorizon, class Constraint>
+class HorizonProblem {
+ public:
+  using Scalar = typename Model::Scalar;
+  static constexpr int N = Model::kOutputSize;
+  static constexpr int M = Model::kInputSize - 1 - Model::kOutputSize;
+  static_assert(M >= 1, "the model input must be [t, x (kOutputSize entries), u (at least one entry)]");
+  static_assert(MaxHorizon >= 1, "MaxHorizon must be at least 1");
+  static constexpr int kMaxGains = 3 * N * M;
+  static constexpr int kMaxParameters = kMaxGains * MaxHorizon;
+
+  using Settings = AdaptivePidSettings<Scalar, N, M>;
+  using State = Eigen::Matrix<Scalar, N, 1>;
+  using InputVector = Eigen::Matrix<Scalar, M, 1>;
+  using ErrorVector = Eigen::Matrix<Scalar, 3 * N, 1>;
+  using ReferenceColumns = Eigen::Matrix<Scalar, N, MaxHorizon + 1>;
+
+  // Reads everything it needs from `settings` (sizes must already be validated). `constraint`
+  // must outlive the problem.
+  void configure(const Model& model, const Settings& settings, const Constraint& constraint) noexcept {
+    model_ = &model;
+    constraint_ = &constraint;
+    schedule_ = settings.gain_schedule;
+    horizon_ = schedule_ == GainSchedule::kOneStepAhead ? 1 : settings.horizon;
+    dt_ = settings.dt;
+    q_ = settings.state_weight;
+    q_terminal_ = schedule_ == GainSchedule::kOneStepAhead ? State(settings.dt * settings.state_weight)
+                                                            : settings.terminal_weight;
+    r_ = settings.input_weight;
+    mu_ = settings.regularization_weight;
+    quadrature_ = settings.quadrature;
+    saturation_ = settings.saturation;
+    input_lower_ = settings.input_box.lower;
+    input_upper_ = settings.input_box.upper;
+    saturation_scale_ = (settings.saturation_width * Scalar(0.5) * (input_upper_ - input_lower_)).cwiseMax(
+        std::numeric_limits<Scalar>::min());
+    gains_ = gain_count(settings);
+    const bool velocity = settings.derivative_signal == DerivativeSignal::kVelocityError;
+    if (settings.gain_structure == GainStructure::kPerCoordinate) {
+      for (int i = 0; i < M; ++i) {
+        row_[static_cast<std::size_t>(i)] = i;
+        col_[static_cast<std::size_t>(i)] = i;  // Kp_i on e_i
+        row_[static_cast<std::size_t>(M + i)] = i;
+        col_[static_cast<std::size_t>(M + i)] = N + i;  // Ki_i on e_int_i
+        row_[static_cast<std::size_t>(2 * M + i)] = i;
+        col_[static_cast<std::size_t>(2 * M + i)] = velocity ? M + i : 2 * N + i;  // Kd_i
+      }
+    } else {
+      for (int a = 0; a < gains_; ++a) {
+        row_[static_cast<std::size_t>(a)] = a / (3 * N);
+        col_[static_cast<std::size_t>(a)] = a % (3 * N);
+      }
+    }
+    switch (quadrature_) {
+      case Quadrature::kSimpson:
+        w_start_ = dt_ / Scalar(6);
+        w_mid_ = Scalar(4) * dt_ / Scalar(6);
+        w_end_ = dt_ / Scalar(6);
+        break;
+      case Quadrature::kTrapezoid:
+      default:
+        w_start_ = dt_ / Scalar(2);
+        w_mid_ = Scalar(0);
+        w_end_ = dt_ / Scalar(2);
+        break;
+    }
+  }
+
+  static int gain_count(const Settings& settings) noexcept {
+    return settings.gain_structure == GainStructure::kPerCoordinate ? 3 * M : 3 * N * M;
+  }
+
+  int horizon() const noexcept { return horizon_; }
+  int gains() const noexcept { return gains_; }
+  // Optimisation variables: one gain vector, or one per horizon step.
+  int parameters() const noexcept { return schedule_ == GainSchedule::kPerStep ? gains_ * horizon_ : gains_; }
+  int gain_vectors() const noexcept { return schedule_ == GainSchedule::kPerStep ? horizon_ : 1; }
+  int row(int a) const noexcept { return row_[static_cast<std::size_t>(a)]; }
+  int col(int a) const noexcept { return col_[static_cast<std::size_t>(a)]; }
+
+  // The start of the rollout: measured state, controller state and reference columns 0..T.
+  State& initial_state() noexcept { return x_[0]; }
+  State& initial_integral() noexcept { return ei_[0]; }
+  State& initial_derivative() noexcept { return ed_[0]; }
+  ReferenceColumns& reference() noexcept { return reference_; }
+
+  // PID output v = F E for the gains `gains` (one gain vector) and the error vector E.
+  void pid_output(const Scalar* gains, const ErrorVector& error, InputVector& v) const noexcept {
+    v.setZero();
+    for (int a = 0; a < gains_; ++a) v(row(a)) += gains[a] * error(col(a));
+  }
+
+  ErrorVector initial_error_vector() const noexcept {
+    ErrorVector error;
+    error << reference_.col(0) - x_[0], ei_[0], ed_[0];
+    return error;
+  }
+
+  // Theta(F) for one gain vector (+inf outside the constraint), and its gradient if asked.
+  Scalar regularizer(const Scalar* gains, Scalar inverse_rho, Scalar* gradient) const noexcept {
+    Scalar theta = Scalar(0);
+    for (int a = 0; a < gains_; ++a) theta += gains[a] * gains[a];
+    if (gradient) {
+      for (int a = 0; a < gains_; ++a) gradient[a] = Scalar(2) * gains[a];
+    }
+    if (Constraint::kActive) {
+      std::array<Scalar, static_cast<std::size_t>(kMaxGains)> dg{};
+      const Scalar g = gradient ? constraint_->value_and_gradient(gains, gains_, dg.data())
+                                : constraint_->value(gains, gains_);
+      if (!(g > Scalar(0))) return std::numeric_limits<Scalar>::infinity();
+      using std::log;
+      theta -= inverse_rho * log(g);
+      if (gradient) {
+        for (int a = 0; a < gains_; ++a) gradient[a] -= inverse_rho * dg[static_cast<std::size_t>(a)] / g;
+      }
+    }
+    return theta;
+  }
+
+  bool feasible(const Scalar* gains) const noexcept {
+    return !Constraint::kActive || constraint_->value(gains, gains_) > Scalar(0);
+  }
+
+  // The cost at `values` (parameters() entries). With a non-null `gradient`, also its
+  // gradient (parameters() entries), at the price of model Jacobians along the rollout.
+  Scalar evaluate(const Scalar* values, Scalar inverse_rho, Scalar* gradient) noexcept {
+    const bool with_gradient = gradient != nullptr;
+    const bool simpson = quadrature_ == Quadrature::kSimpson;
+    const Scalar half = Scalar(0.5);
+    Scalar cost = Scalar(0);
+    typename Model::Input z;
+    typename Model::Output y;
+    for (int j = 0; j < horizon_; ++j) {
+      const std::size_t s = static_cast<std::size_t>(j);
+      const Scalar* gains = gains_of(values, j);
+      e_[s] = reference_.col(j) - x_[s];
+      error_[s] << e_[s], ei_[s], ed_[s];
+      pid_output(gains, error_[s], v_[s]);
+      for (int i = 0; i < M; ++i) {
+        Scalar slope;
+        u_[s](i) = saturation_ == InputSaturation::kSmooth
+                       ? smooth_clip(v_[s](i), input_lower_(i), input_upper_(i), saturation_scale_(i), &slope)
+                       : hard_clip(v_[s](i), input_lower_(i), input_upper_(i), &slope);
+        slope_[s](i) = slope;
+      }
+      z(0) = dt_;
+      z.template segment<N>(1) = x_[s];
+      z.template segment<M>(1 + N) = u_[s];
+      if (with_gradient) {
+        model_->forward_and_jacobian(z, y, jacobian_end_[s], workspace_);
+      } else {
+        model_->forward(z, y, workspace_);
+      }
+      x_[s + 1] = y;
+      State quadrature_sum = w_start_ * x_[s] + w_end_ * x_[s + 1];
+      if (simpson) {
+        z(0) = half * dt_;
+        if (with_gradient) {
+          model_->forward_and_jacobian(z, y, jacobian_mid_[s], workspace_);
+        } else {
+          model_->forward(z, y, workspace_);
+        }
+        quadrature_sum += w_mid_ * y;
+      }
+      ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
+      e_[s + 1] = reference_.col(j + 1) - x_[s + 1];
+      ed_[s + 1] = (e_[s + 1] - e_[s]) / dt_;
+      cost += half * dt_ * (e_[s].dot(q_.cwiseProduct(e_[s])) + u_[s].dot(r_.cwiseProduct(u_[s])));
+      if (schedule_ == GainSchedule::kPerStep || j == 0) {
+        const Scalar theta = regularizer(gains, inverse_rho, nullptr);
+        cost += mu_ * theta * (schedule_ == GainSchedule::kPerStep ? Scalar(1) : Scalar(horizon_));
+      }
+    }
+    const std::size_t t_end = static_cast<std::size_t>(horizon_);
+    cost += half * e_[t_end].dot(q_terminal_.cwiseProduct(e_[t_end]));
+    if (with_gradient) adjoint(values, inverse_rho, gradient);
+    return cost;
+  }
+
+  // Predicted states x_0..x_T and inputs u_0..u_{T-1} of the last evaluate().
+  const State& predicted_state(int j) const noexcept { return x_[static_cast<std::size_t>(j)]; }
+  const InputVector& predicted_input(int j) const noexcept { return u_[static_cast<std::size_t>(j)]; }
+
+  const Scalar* gains_of(const Scalar* values, int j) const noexcept {
+    return schedule_ == GainSchedule::kPerStep ? values + j * gains_ : values;
+  }
+
+ private:
+  void adjoint(const Scalar* values, Scalar inverse_rho, Scalar* gradient) noexcept {
+    const int count = parameters();
+    for (int a = 0; a < count; ++a) gradient[a] = Scalar(0);
+    const bool simpson = quadrature_ == Quadrature::kSimpson;
+    const std::size_t t_end = static_cast<std::size_t>(horizon_);
+    State gx = -q_terminal_.cwiseProduct(e_[t_end]);
+    State gi = State::Zero();
+    State gd = State::Zero();
+    const Scalar inv_dt = Scalar(1) / dt_;
+    for (int j = horizon_ - 1; j >= 0; --j) {
+      const std::size_t s = static_cast<std::size_t>(j);
+      const State gy = gx - inv_dt * gd - w_end_ * gi;
+      const auto& jac = jacobian_end_[s];
+      State gxj = jac.template block<N, N>(0, 1).transpose() * gy + inv_dt * gd - w_start_ * gi;
+      InputVector gu = jac.template block<N, M>(0, 1 + N).transpose() * gy;
+      if (simpson) {
+        const State gm = -w_mid_ * gi;
+        gxj.noalias() += jacobian_mid_[s].template block<N, N>(0, 1).transpose() * gm;
+        gu.noalias() += jacobian_mid_[s].template block<N, M>(0, 1 + N).transpose() * gm;
+      }
+      State gij = gi;
+      State gdj = State::Zero();
+      gxj -= dt_ * q_.cwiseProduct(e_[s]);
+      gu += dt_ * r_.cwiseProduct(u_[s]);
+      const InputVector gv = slope_[s].cwiseProduct(gu);
+      Scalar* grad_gains = gradient + (schedule_ == GainSchedule::kPerStep ? j * gains_ : 0);
+      const Scalar* gains = gains_of(values, j);
+      ErrorVector g_error = ErrorVector::Zero();
+      for (int a = 0; a < gains_; ++a) {
+        grad_gains[a] += gv(row(a)) * error_[s](col(a));
+        g_error(col(a)) += gains[a] * gv(row(a));
+      }
+      gxj -= g_error.template head<N>();
+      gij += g_error.template segment<N>(N);
+      gdj += g_error.template tail<N>();
+      gx = gxj;
+      gi = gij;
+      gd = gdj;
+    }
+    // Theta: once per gain vector (held gains count it horizon times).
+    std::array<Scalar, static_cast<std::size_t>(kMaxGains)> dtheta{};
+    const int vectors = gain_vectors();
+    const Scalar repeat = schedule_ == GainSchedule::kPerStep ? Scalar(1) : Scalar(horizon_);
+    for (int k = 0; k < vectors; ++k) {
+      regularizer(values + k * gains_, inverse_rho, dtheta.data());
+      for (int a = 0; a < gains_; ++a) gradient[k * gains_ + a] += mu_ * repeat * dtheta[static_cast<std::size_t>(a)];
+    }
+  }
+
+  const Model* model_ = nullptr;
+  const Constraint* constraint_ = nullptr;
+  typename Model::Workspace workspace_;
+  GainSchedule schedule_ = GainSchedule::kHeld;
+  int horizon_ = 1;
+  int gains_ = 0;
+  Scalar dt_ = Scalar(0.2);
+  State q_ = State::Zero();
+  State q_terminal_ = State::Zero();
+  InputVector r_ = InputVector::Zero();
+  Scalar mu_ = Scalar(1);
+  Quadrature quadrature_ = Quadrature::kTrapezoid;
+  InputSaturation saturation_ = InputSaturation::kSmooth;
+  InputVector input_lower_ = InputVector::Zero();
+  InputVector input_upper_ = InputVector::Zero();
+  InputVector saturation_scale_ = InputVector::Ones();
+  Scalar w_start_ = Scalar(0), w_mid_ = Scalar(0), w_end_ = Scalar(0);
+  std::array<int, static_cast<std::size_t>(kMaxGains)> row_{};
+  std::array<int, static_cast<std::size_t>(kMaxGains)> col_{};
+
+  ReferenceColumns reference_ = ReferenceColumns::Zero();
+  std::array<State, MaxHorizon + 1> x_{};
+  std::array<State, MaxHorizon + 1> e_{};
+  std::array<State, MaxHorizon + 1> ei_{};
+  std::array<State, MaxHorizon + 1> ed_{};
+  std::array<ErrorVector, MaxHorizon> error_{};
+  std::array<InputVector, MaxHorizon> v_{};
+  std::array<InputVector, MaxHorizon> u_{};
+  std::array<InputVector, MaxHorizon> slope_{};
+  std::array<typename Model::Jacobian, MaxHorizon> jacobian_end_{};
+  std::array<typename Model::Jacobian, MaxHorizon> jacobian_mid_{};
+};
+
+}  // namespace detail
+}  // namespace pinnpid

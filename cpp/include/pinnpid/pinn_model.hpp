@@ -1,0 +1,82 @@
+// PinnModel: a loaded PINN with the metadata of its weight file (control interval, training
+// boxes), and the controller settings that follow from it. Setup time only: needs exceptions
+// and (for load_pinn_model) file I/O.
+#pragma once
+
+#include "pinnpid/adaptive_pid_settings.hpp"
+#include "pinnpid/mlp_common.hpp"
+#include "pinnpid/plants/box.hpp"
+
+#if PINNPID_HAS_SETUP_API
+#include <string>
+
+#include "pinnpid/mlp_weights.hpp"
+#include "pinnpid/weight_file.hpp"
+
+namespace pinnpid {
+
+template <class Net>
+struct PinnModel {
+  using Scalar = typename Net::Scalar;
+  static constexpr int kStateSize = Net::kOutputSize;
+  static constexpr int kInputSize = Net::kInputSize - 1 - Net::kOutputSize;
+
+  Net net;
+  std::string plant;
+  double dt = 0.0;
+  double t_max = 0.0;
+  Box<Scalar, kStateSize> state_box;
+  Box<Scalar, kInputSize> input_box;
+
+  // The weights as Net (size check, test vector) plus metadata. The file must carry both
+  // training boxes: a controller needs them to know where the model can be trusted.
+  static PinnModel from_weights(const MlpWeights& weights) {
+    PinnModel model;
+    model.net = Net::from_weights(weights);
+    if (static_cast<int>(weights.state_lower.size()) != kStateSize ||
+        static_cast<int>(weights.input_lower.size()) != kInputSize) {
+      throw WeightFileError(WeightFileErrorCode::kSizeMismatch,
+                            "a controller model needs its state box (" + std::to_string(kStateSize) +
+                                " entries) and input box (" + std::to_string(kInputSize) + " entries); the file has " +
+                                std::to_string(weights.state_lower.size()) + " and " +
+                                std::to_string(weights.input_lower.size()));
+    }
+    if (!(weights.dt > 0.0)) {
+      throw WeightFileError(WeightFileErrorCode::kMalformed, "a controller model needs dt > 0");
+    }
+    model.plant = weights.plant;
+    model.dt = weights.dt;
+    model.t_max = weights.t_max;
+    for (int i = 0; i < kStateSize; ++i) {
+      model.state_box.lower(i) = static_cast<Scalar>(weights.state_lower[static_cast<std::size_t>(i)]);
+      model.state_box.upper(i) = static_cast<Scalar>(weights.state_upper[static_cast<std::size_t>(i)]);
+    }
+    for (int i = 0; i < kInputSize; ++i) {
+      model.input_box.lower(i) = static_cast<Scalar>(weights.input_lower[static_cast<std::size_t>(i)]);
+      model.input_box.upper(i) = static_cast<Scalar>(weights.input_upper[static_cast<std::size_t>(i)]);
+    }
+    return model;
+  }
+
+  // Settings defaults tied to the model: dt, the state domain and the input box. The gain box
+  // (and everything else scenario-specific) is left to the caller.
+  AdaptivePidSettings<Scalar, kStateSize, kInputSize> default_settings() const {
+    AdaptivePidSettings<Scalar, kStateSize, kInputSize> settings;
+    settings.dt = static_cast<Scalar>(dt);
+    settings.state_domain = state_box;
+    settings.input_box = input_box;
+    return settings;
+  }
+};
+
+#if !defined(PINNPID_NO_FILE_IO)
+template <class Net>
+PinnModel<Net> load_pinn_model(const std::string& path) {
+  const MlpWeights weights = read_weight_file(path);
+  return weight_file_detail::with_path(path, [&] { return PinnModel<Net>::from_weights(weights); });
+}
+#endif
+
+}  // namespace pinnpid
+
+#endif  // PINNPID_HAS_SETUP_API

@@ -1,0 +1,218 @@
+// The adjoint gradient of the horizon cost against central finite differences of the same cost
+// (double, relative error <= 1e-6 in the max norm) on the committed models: both gain schedules
+// and the one-step-ahead variant, both quadratures, with and without active saturation, with
+// the barrier on.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "controller_test_support.hpp"
+
+namespace {
+
+using pinnpid::GainSchedule;
+using pinnpid::InputSaturation;
+using pinnpid::Quadrature;
+
+// A smooth constraint for the manipulator tests: sum of squared gains below 40.
+struct GainEnergyConstraint {
+  static constexpr bool kActive = true;
+  template <typename Scalar>
+  Scalar value(const Scalar* gains, int count) const noexcept {
+    Scalar sum = 0;
+    for (int i = 0; i < count; ++i) sum += gains[i] * gains[i];
+    return Scalar(40) - sum;
+  }
+  template <typename Scalar>
+  Scalar value_and_gradient(const Scalar* gains, int count, Scalar* gradient) const noexcept {
+    for (int i = 0; i < count; ++i) gradient[i] = -Scalar(2) * gains[i];
+    return value(gains, count);
+  }
+};
+
+struct Case {
+  GainSchedule schedule;
+  Quadrature quadrature;
+  InputSaturation saturation;
+  bool saturating;  // choose errors and gains that drive the input into saturation
+  std::string name;
+};
+
+std::vector<Case> cases() {
+  std::vector<Case> all;
+  for (GainSchedule schedule : {GainSchedule::kHeld, GainSchedule::kPerStep, GainSchedule::kOneStepAhead}) {
+    for (Quadrature quadrature : {Quadrature::kTrapezoid, Quadrature::kSimpson}) {
+      const std::string base = std::string(schedule == GainSchedule::kHeld      ? "Held"
+                                           : schedule == GainSchedule::kPerStep ? "PerStep"
+                                                                                : "OneStepAhead") +
+                               (quadrature == Quadrature::kTrapezoid ? "Trapezoid" : "Simpson");
+      all.push_back({schedule, quadrature, InputSaturation::kSmooth, true, base + "SmoothSaturating"});
+      all.push_back({schedule, quadrature, InputSaturation::kHard, false, base + "HardUnsaturated"});
+    }
+  }
+  return all;
+}
+
+// Max-norm relative error of `gradient` against central differences of controller.cost().
+template <class Controller, class State, class Reference>
+double gradient_error(Controller& controller, const State& x, const Reference& reference,
+                      std::vector<double> parameters, double rho, double* largest) {
+  const int n = controller.parameter_count();
+  std::vector<double> gradient(static_cast<std::size_t>(n));
+  controller.cost(x, reference, parameters.data(), gradient.data(), rho);
+  double worst = 0.0, scale = 0.0;
+  for (int a = 0; a < n; ++a) {
+    // Fourth-order central differences: the smooth saturation has third derivatives of order
+    // 1/s^2, which a second-order stencil would turn into truncation error above 1e-6.
+    const double h = 3e-5 * std::max(1.0, std::fabs(parameters[static_cast<std::size_t>(a)]));
+    const double saved = parameters[static_cast<std::size_t>(a)];
+    double f[4];
+    const double offsets[4] = {2.0, 1.0, -1.0, -2.0};
+    for (int k = 0; k < 4; ++k) {
+      parameters[static_cast<std::size_t>(a)] = saved + offsets[k] * h;
+      f[k] = controller.cost(x, reference, parameters.data(), nullptr, rho);
+    }
+    parameters[static_cast<std::size_t>(a)] = saved;
+    const double fd = (-f[0] + 8.0 * f[1] - 8.0 * f[2] + f[3]) / (12.0 * h);
+    worst = std::max(worst, std::fabs(fd - gradient[static_cast<std::size_t>(a)]));
+    scale = std::max(scale, std::fabs(fd));
+  }
+  *largest = scale;
+  return worst / scale;
+}
+
+// Whether the last evaluated rollout has an input within 2 % of a bound (saturated).
+template <class Controller>
+bool rollout_saturates(const Controller& controller, double bound) {
+  for (int j = 0; j < controller.horizon(); ++j) {
+    if (controller.predicted_input(j).cwiseAbs().maxCoeff() > 0.98 * bound) return true;
+  }
+  return false;
+}
+
+// Gains drawn uniformly from the gain box shrunk by `shrink` around `centre` (per gain).
+template <class Controller>
+std::vector<double> random_parameters(const Controller& controller, std::mt19937& rng, double shrink,
+                                      const std::vector<double>& centre) {
+  const auto& s = controller.settings();
+  const int p = controller.gain_count();
+  std::vector<double> parameters(static_cast<std::size_t>(controller.parameter_count()));
+  std::uniform_real_distribution<double> unit(-0.5, 0.5);
+  for (std::size_t a = 0; a < parameters.size(); ++a) {
+    const int g = static_cast<int>(a) % p;
+    const double lo = s.gain_lower(g), hi = s.gain_upper(g);
+    parameters[a] = std::clamp(centre[static_cast<std::size_t>(g)] + shrink * (hi - lo) * unit(rng), lo, hi);
+  }
+  return parameters;
+}
+
+class ManipulatorGradient : public ::testing::TestWithParam<Case> {};
+
+TEST_P(ManipulatorGradient, MatchesCentralDifferencesWithBarrier) {
+  const Case c = GetParam();
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  auto settings = pinnpid_test::manipulator_settings(model);
+  settings.gain_schedule = c.schedule;
+  settings.quadrature = c.quadrature;
+  settings.saturation = c.saturation;
+  settings.deterministic = true;
+  const GainEnergyConstraint constraint;
+  pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20, GainEnergyConstraint> controller(model.net, settings,
+                                                                                                  constraint);
+  std::mt19937 rng(7);
+  for (int trial = 0; trial < 3; ++trial) {
+    Eigen::Vector4d x;
+    Eigen::Matrix<double, 4, 21> reference = Eigen::Matrix<double, 4, 21>::Zero();
+    std::uniform_real_distribution<double> angle(-1.0, 1.0), speed(-0.5, 0.5);
+    if (c.saturating) {
+      x << -2.0 + 0.3 * angle(rng), 1.5 + 0.3 * angle(rng), speed(rng), speed(rng);
+    } else {
+      x << 0.02 * angle(rng), 0.02 * angle(rng), 0.02 * speed(rng), 0.02 * speed(rng);
+    }
+    reference.row(0).setConstant(c.saturating ? 0.0 : 0.01);
+    // Saturating: anywhere in the box; unsaturated: near the paper's fixed PID, which keeps a
+    // small error small (larger Kd on the difference signal oscillates into saturation).
+    const std::vector<double> parameters =
+        c.saturating ? random_parameters(controller, rng, 0.8, {1.5, 1.5, 0.0, 0.0, 1.5, 1.5})
+                     : random_parameters(controller, rng, 0.02, {2.0, 2.0, 0.3, 0.3, 0.2, 0.2});
+    double scale = 0.0;
+    const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
+    controller.cost(x, reference, parameters.data());
+    EXPECT_EQ(rollout_saturates(controller, 0.48), c.saturating)
+        << "trial " << trial << ", largest |u_0| " << controller.predicted_input(0).cwiseAbs().maxCoeff();
+    EXPECT_LE(error, 1e-6) << "trial " << trial << ", gradient max norm " << scale;
+    std::printf("[ %s trial %d ] relative gradient error %.2e (max |dC/dF| %.3g)\n", c.name.c_str(), trial, error, scale);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Cases, ManipulatorGradient, ::testing::ValuesIn(cases()),
+                         [](const ::testing::TestParamInfo<Case>& param_info) { return param_info.param.name; });
+
+class MsdGradient : public ::testing::TestWithParam<Case> {};
+
+TEST_P(MsdGradient, MatchesCentralDifferencesWithRouthHurwitzBarrier) {
+  const Case c = GetParam();
+  static const auto model = pinnpid_test::load_msd<double>();
+  auto settings = pinnpid_test::msd_settings(model);
+  settings.gain_schedule = c.schedule;
+  settings.quadrature = c.quadrature;
+  settings.saturation = c.saturation;
+  settings.deterministic = true;
+  pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz> controller(
+      model.net, settings, pinnpid::MsdRouthHurwitz{});
+  std::mt19937 rng(11);
+  const pinnpid::MsdRouthHurwitz rh;
+  for (int trial = 0; trial < 3; ++trial) {
+    std::uniform_real_distribution<double> unit(-1.0, 1.0);
+    Eigen::Vector2d x;
+    if (c.saturating) {
+      x << -1.2 + 0.2 * unit(rng), 0.3 * unit(rng);
+    } else {
+      x << 0.01 * unit(rng), 0.01 * unit(rng);
+    }
+    Eigen::Matrix<double, 2, 21> reference = Eigen::Matrix<double, 2, 21>::Zero();
+    reference.row(0).setConstant(c.saturating ? 0.5 : 0.0);
+    std::vector<double> parameters;
+    bool feasible = false;
+    while (!feasible) {  // rejection sampling of gains with g(F) > 0.1 for every gain vector
+      parameters = random_parameters(controller, rng, c.saturating ? 0.8 : 0.1, {2.5, 2.5, 2.5});
+      feasible = true;
+      for (std::size_t k = 0; k < parameters.size(); k += 3) feasible = feasible && rh.value(parameters.data() + k, 3) > 0.1;
+    }
+    double scale = 0.0;
+    const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
+    controller.cost(x, reference, parameters.data());
+    EXPECT_EQ(rollout_saturates(controller, 1.0), c.saturating) << "trial " << trial;
+    EXPECT_LE(error, 1e-6) << "trial " << trial << ", gradient max norm " << scale;
+    std::printf("[ %s trial %d ] relative gradient error %.2e (max |dC/dF| %.3g)\n", c.name.c_str(), trial, error, scale);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Cases, MsdGradient, ::testing::ValuesIn(cases()),
+                         [](const ::testing::TestParamInfo<Case>& param_info) { return param_info.param.name; });
+
+// The barrier term itself: -(1/rho) log g enters the gradient with the right sign and scale.
+TEST(BarrierGradient, RhoScalesTheBarrierTerm) {
+  static const auto model = pinnpid_test::load_msd<double>();
+  auto settings = pinnpid_test::msd_settings(model);
+  settings.deterministic = true;
+  pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz> with(model.net, settings);
+  pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20> without(model.net, settings);
+  const Eigen::Vector2d x(0.2, 0.0);
+  const Eigen::Vector2d reference(0.0, 0.0);
+  const double gains[3] = {1.0, 2.0, 0.5};  // g = (0.5 + 0.5)(1 + 1) - 2 = 0: on the boundary
+  EXPECT_TRUE(std::isinf(with.cost(x, reference, gains, nullptr, 1.0)));
+  const double inside[3] = {1.0, 1.0, 0.5};  // g = 1
+  const double rho = 0.25;
+  // mu * horizon * (-(1/rho) log g) with log(1) = 0: equal costs at g = 1.
+  EXPECT_NEAR(with.cost(x, reference, inside, nullptr, rho), without.cost(x, reference, inside), 1e-12);
+  const double near_edge[3] = {1.0, 1.9, 0.5};  // g = 0.1
+  const double expected = without.cost(x, reference, near_edge) - 20.0 * std::log(0.1) / rho;
+  EXPECT_NEAR(with.cost(x, reference, near_edge, nullptr, rho), expected, 1e-9 * std::fabs(expected));
+}
+
+}  // namespace
