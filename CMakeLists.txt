@@ -13,6 +13,7 @@ option(PINNPID_BUILD_PLANTS "Build the CVODE plant library (needs SUNDIALS)" ON)
 option(PINNPID_BUILD_TESTS "Build the GoogleTest suite and register pytest" ON)
 option(PINNPID_BUILD_BENCH "Build the Google Benchmark executables" ON)
 option(PINNPID_BUILD_PYTHON "Build the pybind11 module" ON)
+option(PINNPID_BUILD_BASELINES "Build the Ipopt optimal-control baselines and their tests (needs Ipopt)" ON)
 set(PINNPID_ARCH_FLAGS "auto" CACHE STRING
     "Target-ISA flags for the project's own binaries ('auto' = -march=x86-64-v3 on x86-64 CPUs with AVX2+FMA, none elsewhere)")
 set(PINNPID_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH
@@ -44,6 +45,13 @@ target_compile_features(pinnpid INTERFACE cxx_std_17)
 if(PINNPID_BUILD_PLANTS)
   find_package(SUNDIALS REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
   message(STATUS "pinnpid: SUNDIALS ${SUNDIALS_VERSION}")
+endif()
+
+if(PINNPID_BUILD_BASELINES)
+  # Ipopt ships no CMake package; its pkg-config file works for 3.11 (Debian 12) and 3.14 (13).
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+  message(STATUS "pinnpid: Ipopt ${IPOPT_VERSION}")
 endif()
 
 add_subdirectory(cpp/src)

@@ -5,3 +5,13 @@ set(_pinnpid_controller_tests ${CMAKE_CURRENT_LIST_DIR})
 pinnpid_add_gtest(pinnpid_controller_tests SOURCES
   ${_pinnpid_controller_tests}/gradient_test.cpp)
 target_include_directories(pinnpid_controller_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
+
+if(PINNPID_BUILD_BASELINES)
+  pinnpid_add_gtest(pinnpid_controller_optimum_tests SOURCES
+    ${_pinnpid_controller_tests}/exact_msd_optimum_test.cpp LIBS PkgConfig::IPOPT)
+  target_include_directories(pinnpid_controller_optimum_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
+endif()
+
+# Its own binary: it replaces the global allocation functions and redefines eigen_assert.
+pinnpid_add_gtest(pinnpid_controller_allocation_tests SOURCES ${_pinnpid_controller_tests}/allocation_test.cpp)
+target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)

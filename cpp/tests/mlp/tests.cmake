@@ -11,6 +11,7 @@ pinnpid_add_gtest(pinnpid_mlp_tests SOURCES
 
 # Its own binary: it replaces the global allocation functions and redefines eigen_assert.
 pinnpid_add_gtest(pinnpid_mlp_allocation_tests SOURCES ${_pinnpid_mlp_tests}/mlp_allocation_test.cpp)
+target_include_directories(pinnpid_mlp_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 
 # Generated headers: <fixture>.pinn -> generated_models/<name>.hpp.
 set(_pinnpid_generated_models ${CMAKE_CURRENT_BINARY_DIR}/generated_models)

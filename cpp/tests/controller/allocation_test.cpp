@@ -1,0 +1,96 @@
+// Zero heap allocations in AdaptivePid::step() after construction (and in reset() and cost()),
+// for both committed models, double and float, every gain schedule, with and without the
+// barrier, timed and deterministic, including every fallback path. Counted by
+// support/allocation_counter.hpp (operator new, malloc family, Eigen's own guard).
+#include "support/allocation_counter.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include "controller_test_support.hpp"
+
+namespace {
+
+using allocation_counter::AllocationWindow;
+using pinnpid::GainSchedule;
+
+// Closed loop on the model itself (the next state is the predicted one), with a reference step
+// half way and every kind of bad input on the way.
+template <class Controller>
+void run_steps(Controller& controller, typename Controller::State x, typename Controller::State target) {
+  using State = typename Controller::State;
+  using Scalar = typename Controller::Scalar;
+  const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
+  Eigen::Matrix<Scalar, Controller::kStateSize, Controller::kMaxHorizon + 1> reference;
+  reference.colwise() = State::Zero();
+  for (int k = 0; k < 24; ++k) {
+    if (k == 12) reference.colwise() = target;
+    State measured = x;
+    if (k == 5) measured(0) = nan;                                    // sensor dropout
+    if (k == 8) measured(0) = Scalar(50);                             // far outside the training box
+    auto window = reference;
+    if (k == 15) window(0, 3) = std::numeric_limits<Scalar>::infinity();  // broken reference
+    const auto& result = controller.step(measured, window);
+    if (!result.input.allFinite()) ADD_FAILURE() << "non-finite input at step " << k;
+    if (k != 5 && k != 8) x = controller.predicted_state(1);
+  }
+  controller.reset();
+}
+
+template <class Model, class Settings, class Constraint = pinnpid::NoGainConstraint>
+void expect_allocation_free(const Model& model, Settings settings, typename Settings::StateVector x0,
+                            typename Settings::StateVector target, const char* what) {
+  for (GainSchedule schedule : {GainSchedule::kHeld, GainSchedule::kPerStep, GainSchedule::kOneStepAhead}) {
+    for (bool deterministic : {true, false}) {
+      settings.gain_schedule = schedule;
+      settings.deterministic = deterministic;
+      settings.max_iterations = 10;
+      settings.budget_us = 2000.0;
+      using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;
+      auto controller = std::make_unique<Controller>(model.net, settings);  // setup: may allocate
+      run_steps(*controller, x0, target);  // warm up caches outside the window
+      AllocationWindow window;
+      run_steps(*controller, x0, target);
+      window.stop();
+      EXPECT_EQ(window.operator_new_calls(), 0) << what << " schedule " << static_cast<int>(schedule);
+      EXPECT_EQ(window.malloc_calls(), 0) << what << " schedule " << static_cast<int>(schedule);
+      EXPECT_EQ(window.eigen_violations(), 0) << what << " schedule " << static_cast<int>(schedule);
+    }
+  }
+}
+
+template <typename Scalar>
+void manipulator_case(const char* what) {
+  const auto model = pinnpid_test::load_manipulator<Scalar>();
+  using State = Eigen::Matrix<Scalar, 4, 1>;
+  expect_allocation_free(model, pinnpid_test::manipulator_settings(model), State(-2.0, 1.5, 0.0, 0.0),
+                         State(1.0, 0.0, 0.0, 0.0), what);
+}
+
+template <typename Scalar>
+void msd_case(const char* what) {
+  const auto model = pinnpid_test::load_msd<Scalar>();
+  using State = Eigen::Matrix<Scalar, 2, 1>;
+  expect_allocation_free(model, pinnpid_test::msd_settings(model), State(-0.7, 0.0), State(0.3, 0.0), what);
+  expect_allocation_free<decltype(model), decltype(pinnpid_test::msd_settings(model)), pinnpid::MsdRouthHurwitz>(
+      model, pinnpid_test::msd_settings(model), State(-0.7, 0.0), State(0.3, 0.0), what);
+}
+
+TEST(AdaptivePidAllocation, ManipulatorDoubleStepIsHeapFree) { manipulator_case<double>("manipulator double"); }
+TEST(AdaptivePidAllocation, ManipulatorFloatStepIsHeapFree) { manipulator_case<float>("manipulator float"); }
+TEST(AdaptivePidAllocation, MsdDoubleStepIsHeapFree) { msd_case<double>("msd double"); }
+TEST(AdaptivePidAllocation, MsdFloatStepIsHeapFree) { msd_case<float>("msd float"); }
+
+// The counter itself works: a heap allocation inside the window is seen.
+TEST(AdaptivePidAllocation, CounterSeesAnAllocation) {
+  AllocationWindow window;
+  auto p = std::make_unique<double[]>(16);
+  window.stop();
+  EXPECT_GE(window.operator_new_calls() + window.malloc_calls(), 1);
+  p[0] = 1.0;
+}
+
+}  // namespace
