@@ -33,6 +33,7 @@
 #include "pinnpid/detail/horizon_problem.hpp"
 #include "pinnpid/detail/input_saturation.hpp"
 #include "pinnpid/gain_constraint.hpp"
+#include "pinnpid/mlp_common.hpp"  // PINNPID_HAS_SETUP_API
 #include "pinnpid/step_status.hpp"
 
 #if PINNPID_HAS_SETUP_API
@@ -438,7 +439,11 @@ class AdaptivePid {
       std::int64_t before = 0;
       if (timed) {
         before = settings_.clock.now();
-        const double need = grow * static_cast<double>(recent_max(iteration_ns_) + recent_max(final_ns_));
+        // The final evaluation (forward only) costs less than an iteration; until it has been
+        // measured once, an iteration's estimate stands in for it.
+        const std::int64_t iteration_estimate = recent_max(iteration_ns_);
+        const std::int64_t final_estimate = final_measured_ ? recent_max(final_ns_) : iteration_estimate;
+        const double need = grow * static_cast<double>(iteration_estimate + final_estimate);
         if (static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
           out.termination = Termination::kBudgetExhausted;
           break;
@@ -465,7 +470,10 @@ class AdaptivePid {
                             : std::numeric_limits<Scalar>::quiet_NaN();
     InputVector output;
     problem_.pid_output(problem_.gains_of(parameters_.data(), 0), problem_.initial_error_vector(), output);
-    if (timed) record(final_ns_, final_slot_, settings_.clock.now() - before_final);
+    if (timed) {
+      record(final_ns_, final_slot_, settings_.clock.now() - before_final);
+      final_measured_ = true;
+    }
     bool prediction_finite = std::isfinite(static_cast<double>(c)) && output.allFinite();
     for (int j = 0; j <= problem_.horizon() && prediction_finite; ++j) prediction_finite = problem_.predicted_state(j).allFinite();
     if (!prediction_finite) {
@@ -563,6 +571,7 @@ class AdaptivePid {
   std::array<std::int64_t, 8> final_ns_{};
   int iteration_slot_ = 0;
   int final_slot_ = 0;
+  bool final_measured_ = false;
 
   StepResult result_;
 };

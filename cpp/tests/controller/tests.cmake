@@ -15,3 +15,4 @@ endif()
 # Its own binary: it replaces the global allocation functions and redefines eigen_assert.
 pinnpid_add_gtest(pinnpid_controller_allocation_tests SOURCES ${_pinnpid_controller_tests}/allocation_test.cpp)
 target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
+target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp)

@@ -1,0 +1,340 @@
+// Bad input and faults: every documented StepStatus fallback, the input always finite and
+// inside U, settings errors, determinism, the injected clock, anti-windup, the constraint.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
+#include <stdexcept>
+#include <string>
+
+#include "controller_test_support.hpp"
+#include "support/exact_msd_flow.hpp"
+
+namespace {
+
+using pinnpid::StepStatus;
+using pinnpid::Termination;
+using Manipulator = pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>>;
+using Msd = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>>;
+
+const pinnpid::PinnModel<pinnpid_test::ManipulatorNet<double>>& manipulator_model() {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  return model;
+}
+const pinnpid::PinnModel<pinnpid_test::MsdNet<double>>& msd_model() {
+  static const auto model = pinnpid_test::load_msd<double>();
+  return model;
+}
+
+Manipulator::Settings manipulator_settings() {
+  auto s = pinnpid_test::manipulator_settings(manipulator_model());
+  s.deterministic = true;
+  s.max_iterations = 20;
+  return s;
+}
+
+template <class Result, class Box>
+void expect_admissible(const Result& result, const Box& box) {
+  ASSERT_TRUE(result.input.allFinite());
+  EXPECT_TRUE(box.contains(result.input)) << result.input.transpose();
+}
+
+TEST(AdaptivePidFaults, NonFiniteMeasurementHoldsTheLastInputAndState) {
+  auto settings = manipulator_settings();
+  settings.anti_windup = false;  // so that the integral below is the plain trapezoid
+  Manipulator controller(manipulator_model().net, settings);
+  const Eigen::Vector4d x(-0.5, 0.4, 0.1, 0.0);
+  const Eigen::Vector4d reference = Eigen::Vector4d::Zero();
+  const Eigen::Vector2d first = controller.step(x, reference).input;
+  const Eigen::Vector4d integral = controller.integral_error();
+  for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+    Eigen::Vector4d broken = x;
+    broken(2) = bad;
+    const auto& result = controller.step(broken, reference);
+    EXPECT_EQ(result.status, StepStatus::kNonFiniteMeasurement);
+    EXPECT_EQ(result.termination, Termination::kSkipped);
+    EXPECT_EQ(result.iterations, 0);
+    EXPECT_EQ(result.input, first);
+    expect_admissible(result, settings.input_box);
+    EXPECT_EQ(controller.integral_error(), integral);
+  }
+  // Recovery: the next finite sample integrates over the whole gap (3 intervals).
+  const Eigen::Vector4d later(-0.4, 0.3, 0.1, 0.0);
+  const auto& recovered = controller.step(later, reference);
+  EXPECT_NE(recovered.termination, Termination::kSkipped);
+  const Eigen::Vector4d expected = integral + 0.5 * 3 * settings.dt * ((reference - x) + (reference - later));
+  EXPECT_LT((controller.integral_error() - expected).cwiseAbs().maxCoeff(), 1e-14);
+}
+
+TEST(AdaptivePidFaults, FirstStepWithoutMeasurementAppliesTheInitialInput) {
+  auto settings = manipulator_settings();
+  settings.initial_input << 0.1, -0.2;
+  Manipulator controller(manipulator_model().net, settings);
+  const auto& result = controller.step(Eigen::Vector4d::Constant(std::numeric_limits<double>::quiet_NaN()),
+                                       Eigen::Vector4d::Zero());
+  EXPECT_EQ(result.status, StepStatus::kNonFiniteMeasurement);
+  EXPECT_EQ(result.input, settings.initial_input);
+}
+
+TEST(AdaptivePidFaults, NonFiniteReferenceIsReplacedAndReported) {
+  Manipulator controller(manipulator_model().net, manipulator_settings());
+  Manipulator clean(manipulator_model().net, manipulator_settings());
+  const Eigen::Vector4d x(-0.5, 0.4, 0.1, 0.0);
+  Eigen::Matrix<double, 4, 21> reference = Eigen::Matrix<double, 4, 21>::Zero();
+  reference.row(0).setConstant(0.2);
+  Eigen::Matrix<double, 4, 21> broken = reference;
+  broken(0, 7) = std::numeric_limits<double>::quiet_NaN();
+  broken(1, 0) = -std::numeric_limits<double>::infinity();
+  const auto& result = controller.step(x, broken);
+  EXPECT_EQ(result.status, StepStatus::kNonFiniteReference);
+  EXPECT_TRUE(result.has(StepStatus::kIterationLimit));
+  EXPECT_EQ(result.iterations, 20);
+  expect_admissible(result, controller.settings().input_box);
+  // Column 7 takes column 6's value (the same as the clean window); row 1 of column 0 takes
+  // the measured beta (no reference seen yet), which changes the problem.
+  broken(0, 7) = reference(0, 6);
+  broken(1, 0) = x(1);
+  const auto& expected = clean.step(x, broken);
+  EXPECT_EQ(result.input, expected.input);
+}
+
+TEST(AdaptivePidFaults, MeasurementOutsideTheTrainingBoxFallsBackToHeldGains) {
+  const auto settings = manipulator_settings();
+  Manipulator controller(manipulator_model().net, settings);
+  const Eigen::Vector4d reference = Eigen::Vector4d::Zero();
+  const auto gains = controller.step(Eigen::Vector4d(-0.5, 0.4, 0.1, 0.0), reference).gains;
+  // dalpha = 4 rad/s: the box is [-2.5, 2.5] widened by 5 % of its width, 0.25.
+  const Eigen::Vector4d outside(-0.4, 0.3, 4.0, 0.0);
+  const Eigen::Vector4d integral = controller.integral_error();
+  const auto& result = controller.step(outside, reference);
+  EXPECT_EQ(result.status, StepStatus::kMeasurementOutOfDomain);
+  EXPECT_EQ(result.termination, Termination::kSkipped);
+  EXPECT_EQ(result.gains, gains);
+  expect_admissible(result, settings.input_box);
+  // The PID law with the held gains on the measured error (e_deri from the measured errors).
+  const Eigen::Vector4d e = reference - outside;
+  const Eigen::Vector4d e_before = reference - Eigen::Vector4d(-0.5, 0.4, 0.1, 0.0);
+  const Eigen::Vector4d de = (e - e_before) / settings.dt;
+  const Eigen::Vector4d ei = controller.integral_error();
+  EXPECT_NE(ei, integral);  // the controller state advanced
+  for (int i = 0; i < 2; ++i) {
+    const double v = gains(i) * e(i) + gains(2 + i) * ei(i) + gains(4 + i) * de(i);
+    EXPECT_DOUBLE_EQ(result.input(i), std::clamp(v, -0.48, 0.48));
+  }
+}
+
+TEST(AdaptivePidFaults, PredictionLeavingTheTrainingBoxIsFlagged) {
+  auto settings = manipulator_settings();
+  // A narrow trusted domain, beta in [-0.3, 0.3] (+- 0.03): the arm starts inside it, at
+  // beta = 0 with alpha = 0.4 moving at 2 rad/s, and the predicted beta swings out of it.
+  settings.state_domain.lower << -3.2, -0.3, -2.5, -2.5;
+  settings.state_domain.upper << 3.2, 0.3, 2.5, 2.5;
+  Manipulator controller(manipulator_model().net, settings);
+  const auto& result = controller.step(Eigen::Vector4d(0.4, 0.0, 2.0, 0.0), Eigen::Vector4d::Zero());
+  EXPECT_EQ(result.status, StepStatus::kPredictionOutOfDomain);
+  EXPECT_TRUE(result.has(StepStatus::kIterationLimit));
+  EXPECT_EQ(result.iterations, 20);
+  EXPECT_GT(result.predicted_states.row(1).head(result.horizon + 1).cwiseAbs().maxCoeff(), 0.33);
+  expect_admissible(result, settings.input_box);
+}
+
+// A model that overflows to NaN away from the origin (standing in for a corrupt network).
+struct OverflowingMsd {
+  using Base = pinnpid_test::ExactMsdFlow<double>;
+  using Scalar = double;
+  static constexpr int kInputSize = 4;
+  static constexpr int kOutputSize = 2;
+  using Input = Base::Input;
+  using Output = Base::Output;
+  using Jacobian = Base::Jacobian;
+  using Workspace = Base::Workspace;
+  Base base;
+  void forward(const Input& z, Output& y, Workspace& ws) const noexcept {
+    base.forward(z, y, ws);
+    if (std::fabs(z(1)) > 0.5) y.setConstant(std::numeric_limits<double>::quiet_NaN());
+  }
+  void forward_and_jacobian(const Input& z, Output& y, Jacobian& J, Workspace& ws) const noexcept {
+    base.forward_and_jacobian(z, y, J, ws);
+    if (std::fabs(z(1)) > 0.5) y.setConstant(std::numeric_limits<double>::quiet_NaN());
+  }
+};
+
+TEST(AdaptivePidFaults, NonFiniteModelOutputIsRejected) {
+  const OverflowingMsd model;
+  pinnpid::AdaptivePidSettings<double, 2, 1> settings;
+  pinnpid_test::set_msd_weights(settings);
+  settings.deterministic = true;
+  settings.max_iterations = 10;
+  pinnpid::AdaptivePid<OverflowingMsd> controller(model, settings);
+  const Eigen::Vector2d reference(0.0, 0.0);
+  const auto& good = controller.step(Eigen::Vector2d(0.1, 0.0), reference);
+  ASSERT_EQ(good.status, StepStatus::kIterationLimit);
+  const auto gains = good.gains;
+  const auto& result = controller.step(Eigen::Vector2d(0.9, 0.0), reference);
+  EXPECT_EQ(result.status, StepStatus::kNonFiniteInputRejected);
+  EXPECT_EQ(result.gains, gains);
+  expect_admissible(result, settings.input_box);
+  EXPECT_LT(result.input(0), 0.0);  // the held PID pushes back towards the reference
+}
+
+TEST(AdaptivePidFaults, InputStaysAdmissibleForWildStatesAndReferences) {
+  const auto settings = manipulator_settings();
+  Manipulator controller(manipulator_model().net, settings);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_int_distribution<int> kind(0, 5);
+  const double specials[] = {1e300, -1e300, std::numeric_limits<double>::quiet_NaN(),
+                             std::numeric_limits<double>::infinity(), 0.0, 1e-300};
+  for (int trial = 0; trial < 200; ++trial) {
+    Eigen::Vector4d x, r;
+    for (int i = 0; i < 4; ++i) {
+      x(i) = kind(rng) == 0 ? specials[kind(rng)] : 3.0 * unit(rng);
+      r(i) = kind(rng) == 0 ? specials[kind(rng)] : 3.0 * unit(rng);
+    }
+    const auto& result = controller.step(x, r);
+    expect_admissible(result, settings.input_box);
+  }
+}
+
+TEST(AdaptivePidSettingsErrors, InconsistentSettingsAreRejectedWithAMessage) {
+  auto settings = manipulator_settings();
+  settings.gain_lower.resize(5);
+  try {
+    Manipulator controller(manipulator_model().net, settings);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("gain_lower and gain_upper need one entry per gain"), std::string::npos)
+        << e.what();
+  }
+  settings = manipulator_settings();
+  settings.horizon = 21;
+  EXPECT_THROW(Manipulator(manipulator_model().net, settings), std::invalid_argument);
+  settings = manipulator_settings();
+  settings.derivative_signal = pinnpid::DerivativeSignal::kVelocityError;
+  EXPECT_NO_THROW(Manipulator(manipulator_model().net, settings));
+  settings.input_box.upper(0) = settings.input_box.lower(0);
+  EXPECT_THROW(Manipulator(manipulator_model().net, settings), std::invalid_argument);
+}
+
+TEST(AdaptivePidDeterminism, IterationCapGivesBitIdenticalRuns) {
+  for (auto schedule : {pinnpid::GainSchedule::kHeld, pinnpid::GainSchedule::kPerStep}) {
+    auto settings = manipulator_settings();
+    settings.gain_schedule = schedule;
+    Manipulator a(manipulator_model().net, settings);
+    Manipulator b(manipulator_model().net, settings);
+    Eigen::Vector4d xa(-2.0, 1.5, 0.0, 0.0), xb = xa;
+    for (int k = 0; k < 30; ++k) {
+      const auto& ra = a.step(xa, Eigen::Vector4d::Zero());
+      const auto& rb = b.step(xb, Eigen::Vector4d::Zero());
+      ASSERT_EQ(ra.input, rb.input) << "step " << k;
+      ASSERT_EQ(ra.gains, rb.gains);
+      ASSERT_EQ(ra.cost, rb.cost);
+      ASSERT_EQ(ra.compute_us, 0.0);
+      xa = a.predicted_state(1);
+      xb = b.predicted_state(1);
+    }
+  }
+}
+
+// Simulated time: the model advances it by 5 us per evaluation (so an iteration of the
+// 20-step horizon costs 100 us, as does the final forward rollout); reading it is free.
+std::int64_t simulated_ns = 0;
+std::int64_t read_simulated(void*) noexcept { return simulated_ns; }
+
+struct SlowManipulator {
+  using Net = pinnpid_test::ManipulatorNet<double>;
+  using Scalar = double;
+  static constexpr int kInputSize = 7;
+  static constexpr int kOutputSize = 4;
+  using Input = Net::Input;
+  using Output = Net::Output;
+  using Jacobian = Net::Jacobian;
+  using Workspace = Net::Workspace;
+  const Net* net;
+  void forward(const Input& z, Output& y, Workspace& ws) const noexcept {
+    simulated_ns += 5000;
+    net->forward(z, y, ws);
+  }
+  void forward_and_jacobian(const Input& z, Output& y, Jacobian& J, Workspace& ws) const noexcept {
+    simulated_ns += 5000;
+    net->forward_and_jacobian(z, y, J, ws);
+  }
+};
+
+TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
+  const SlowManipulator model{&manipulator_model().net};
+  auto settings = manipulator_settings();
+  settings.deterministic = false;
+  settings.max_iterations = 1000;
+  settings.budget_us = 2000.0;
+  settings.budget_margin = 0.0;
+  settings.clock = pinnpid::ClockSource{&read_simulated, nullptr};
+  pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
+  for (int k = 0; k < 3; ++k) {
+    const auto& result = controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero());
+    EXPECT_EQ(result.status, StepStatus::kBudgetExhausted);
+    // Iteration i starts at 100 i us (plus 5 us for the e_deri_0 evaluation of the first step)
+    // and runs only if it and the final evaluation (100 us each) end by 2000 us: i <= 18, or
+    // i <= 17 in the first step.
+    EXPECT_EQ(result.iterations, k == 0 ? 18 : 19) << "step " << k;
+    EXPECT_LE(result.compute_us, settings.budget_us) << "step " << k;
+    EXPECT_GE(result.compute_us, settings.budget_us - 100.0) << "step " << k;
+  }
+}
+
+TEST(AdaptivePidAntiWindup, SaturatedInputStopsTheIntegrator) {
+  for (bool anti_windup : {true, false}) {
+    auto settings = manipulator_settings();
+    settings.anti_windup = anti_windup;
+    settings.initial_gains.resize(6);
+    settings.initial_gains << 3, 3, 3, 3, 0, 0;
+    settings.max_iterations = 0;  // keep the initial gains
+    Manipulator controller(manipulator_model().net, settings);
+    // A large constant error saturates the inputs; the integral keeps pushing the same way.
+    const Eigen::Vector4d x(-1.0, 1.0, 0.0, 0.0);
+    controller.step(x, Eigen::Vector4d::Zero());
+    controller.step(x, Eigen::Vector4d::Zero());
+    controller.step(x, Eigen::Vector4d::Zero());
+    const double integral = controller.integral_error()(0);
+    if (anti_windup) {
+      EXPECT_EQ(integral, 0.0);
+    } else {
+      EXPECT_NEAR(integral, 2 * settings.dt * 1.0, 1e-12);
+    }
+  }
+}
+
+TEST(AdaptivePidConstraint, RouthHurwitzGainsStayStable) {
+  auto settings = pinnpid_test::msd_settings(msd_model());
+  settings.deterministic = true;
+  settings.max_iterations = 200;
+  settings.barrier.iterations = 200;
+  pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz> controller(msd_model().net, settings);
+  const pinnpid::MsdRouthHurwitz rh;
+  Eigen::Vector2d x(-0.7, 0.0);
+  double smallest = 1e9;
+  for (int k = 0; k < 60; ++k) {
+    const Eigen::Vector2d reference(k < 30 ? 0.3 : -0.5, 0.0);
+    const auto& result = controller.step(x, reference);
+    ASSERT_TRUE(result.status == StepStatus::kIterationLimit || result.status == StepStatus::kConverged)
+        << pinnpid::to_string(result.status);
+    const double g = rh.value(result.gains.data(), 3);
+    smallest = std::min(smallest, g);
+    ASSERT_GT(g, 0.0) << "step " << k;
+    x = controller.predicted_state(1);
+  }
+  std::printf("smallest Routh-Hurwitz margin g(F) over 60 steps: %.3g\n", smallest);
+}
+
+TEST(StepStatusNames, EveryStatusHasAName) {
+  for (int s = 0; s < pinnpid::kStepStatusCount; ++s) {
+    EXPECT_STRNE(pinnpid::to_string(static_cast<StepStatus>(s)), "unknown");
+  }
+  EXPECT_EQ(pinnpid::most_severe(pinnpid::status_bit(StepStatus::kConverged) |
+                                 pinnpid::status_bit(StepStatus::kPredictionOutOfDomain)),
+            StepStatus::kPredictionOutOfDomain);
+}
+
+}  // namespace
