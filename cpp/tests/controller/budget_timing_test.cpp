@@ -1,0 +1,73 @@
+// The hard time budget on the real clock (ctest label "timing", run serially): over 500 steps
+// of a closed loop on the manipulator model, the step() time measured outside the controller
+// has p99 <= 1.05 B and max <= 1.5 B for B = 1 ms and 20 ms. The slack is for preemption on a
+// shared 2-core machine, not for the optimiser. Where the budget binds (1 ms), it must also be
+// used (median >= 0.5 B, >= 450 steps stopped by it), so that stopping early cannot pass.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <vector>
+
+#include "controller_test_support.hpp"
+
+namespace {
+
+struct Timing {
+  double median_us, p99_us, max_us;
+  int median_iterations;
+  int budget_steps;
+};
+
+template <typename Scalar>
+Timing run(double budget_us) {
+  static const auto model = pinnpid_test::load_manipulator<Scalar>();
+  auto settings = pinnpid_test::manipulator_settings(model);
+  settings.budget_us = budget_us;
+  settings.max_iterations = 16000;
+  using Controller = pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<Scalar>>;
+  Controller controller(model.net, settings);
+  using State = typename Controller::State;
+  State x(Scalar(-2.0), Scalar(1.5), Scalar(0), Scalar(0));
+  std::vector<double> times;
+  std::vector<int> iterations;
+  int budget_steps = 0;
+  const double targets[] = {0.0, 1.0, -1.0, 0.5, 0.0};
+  for (int k = 0; k < 500; ++k) {
+    const State reference(Scalar(targets[(k / 40) % 5]), Scalar(0), Scalar(0), Scalar(0));
+    const auto start = std::chrono::steady_clock::now();
+    const auto& result = controller.step(x, reference);
+    const auto stop = std::chrono::steady_clock::now();
+    times.push_back(std::chrono::duration<double, std::micro>(stop - start).count());
+    iterations.push_back(result.iterations);
+    budget_steps += result.termination == pinnpid::Termination::kBudgetExhausted;
+    x = controller.predicted_state(1);  // the model as the plant
+  }
+  std::vector<double> sorted = times;
+  std::sort(sorted.begin(), sorted.end());
+  std::sort(iterations.begin(), iterations.end());
+  return {sorted[sorted.size() / 2], sorted[static_cast<std::size_t>(0.99 * (sorted.size() - 1))], sorted.back(),
+          iterations[iterations.size() / 2], budget_steps};
+}
+
+// `binding`: the budget is expected to stop (nearly) every step; with a generous budget the
+// optimiser may converge first.
+void check(double budget_us, const Timing& t, const char* what, bool binding) {
+  std::printf("%s, budget %.0f us: step time median %.1f us, p99 %.1f us (%.3f B), max %.1f us (%.3f B); "
+              "median %d iterations; %d of 500 steps stopped by the budget\n",
+              what, budget_us, t.median_us, t.p99_us, t.p99_us / budget_us, t.max_us, t.max_us / budget_us,
+              t.median_iterations, t.budget_steps);
+  EXPECT_LE(t.p99_us, 1.05 * budget_us);
+  EXPECT_LE(t.max_us, 1.5 * budget_us);
+  if (binding) {
+    EXPECT_GE(t.median_us, 0.5 * budget_us);
+    EXPECT_GE(t.budget_steps, 450);
+  }
+}
+
+TEST(AdaptivePidTiming, ManipulatorDoubleMeetsOneMillisecondBudget) { check(1000.0, run<double>(1000.0), "double", true); }
+TEST(AdaptivePidTiming, ManipulatorDoubleMeetsTwentyMillisecondBudget) { check(20000.0, run<double>(20000.0), "double", false); }
+TEST(AdaptivePidTiming, ManipulatorFloatMeetsOneMillisecondBudget) { check(1000.0, run<float>(1000.0), "float", true); }
+
+}  // namespace
