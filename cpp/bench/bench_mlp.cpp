@@ -1,4 +1,4 @@
-// pinnpid-bench: the 7-64x4-4 manipulator PINN (forward, forward + Jacobian in forward and
+// pinnpid-bench (with bench_controller.cpp): the 7-64x4-4 manipulator PINN (forward, forward + Jacobian in forward and
 // reverse mode; fixed-size Mlp in double and float, DynamicMlp too) and, in the same run, a
 // single-threaded 512 x 512 Eigen GEMM per scalar type as the machine's practical peak. After
 // the usual table it prints each MLP kernel's GFLOP/s as a fraction of that peak.
@@ -228,6 +228,34 @@ class SummaryReporter : public benchmark::ConsoleReporter {
   std::set<std::string> medians_;
 };
 
+// One optimiser iteration from the step() benchmarks (bench_controller.cpp), against the floor
+// of its model work: the horizon's 20 forward + Jacobian evaluations.
+void print_controller_summary(const std::map<std::string, SummaryReporter::Result>& results) {
+  bool header = false;
+  for (const char* scalar : {"double", "float"}) {
+    const std::string prefix = std::string("controller/manipulator/") + scalar + "/";
+    const auto one = results.find(prefix + "step_iterations:1");
+    const auto hundred = results.find(prefix + "step_iterations:100");
+    const auto jacobian = results.find(std::string("mlp7-64x4-4/fixed/") + scalar + "/forward_jacobian");
+    if (one == results.end() || hundred == results.end()) continue;
+    if (!header) {
+      std::printf("\nController, manipulator model, horizon 20 (CPU time, median):\n");
+      header = true;
+    }
+    const double iteration_us = (hundred->second.nanoseconds_per_call - one->second.nanoseconds_per_call) / 99.0 * 1e-3;
+    std::printf("  %-6s one optimiser iteration (rollout + gradient + Adam): %.1f us", scalar, iteration_us);
+    if (jacobian != results.end()) {
+      const double floor_us = 20.0 * jacobian->second.nanoseconds_per_call * 1e-3;
+      std::printf(" = %.2f x its 20 forward + Jacobian evaluations (%.1f us)", iteration_us / floor_us, floor_us);
+    }
+    std::printf("\n  %-6s step() with 1 / 100 iterations: %.1f / %.1f us\n", scalar,
+                one->second.nanoseconds_per_call * 1e-3, hundred->second.nanoseconds_per_call * 1e-3);
+    if (std::string(scalar) == "double") {
+      std::printf("  Target: one iteration in double <= 200 us: %s\n", iteration_us <= 200.0 ? "met" : "NOT met");
+    }
+  }
+}
+
 void print_summary(const std::map<std::string, SummaryReporter::Result>& results) {
   std::printf("\nMLP kernels against a single-threaded 512^3 Eigen GEMM of the same scalar type\n"
               "(2 flops per multiply-add; CPU time, median of the repetitions):\n");
@@ -243,6 +271,7 @@ void print_summary(const std::map<std::string, SummaryReporter::Result>& results
                   100.0 * result.gflops / gemm->second.gflops);
     }
   }
+  print_controller_summary(results);
   const auto target = results.find("mlp7-64x4-4/fixed/double/forward_jacobian");
   if (target != results.end()) {
     std::printf("\nTarget: forward + Jacobian of 7-64x4-4 in double <= 10 us: %.2f us (%s)\n",

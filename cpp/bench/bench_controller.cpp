@@ -1,0 +1,89 @@
+// Controller benchmarks of pinnpid-bench, on the committed manipulator model (7-64x4-4) with
+// the paper's settings and horizon 20: the cost and its adjoint gradient alone, and a whole
+// deterministic step() with 1, 10 and 100 Adam iterations. The summary (bench_mlp.cpp) derives
+// one optimiser iteration (rollout + gradient + Adam) as (step_100 - step_1) / 99 and prints it
+// against its floor, 20 forward + Jacobian evaluations of the same network in the same run.
+#include <string>
+
+#include <benchmark/benchmark.h>
+
+#include "pinnpid/adaptive_pid.hpp"
+#include "pinnpid/mlp.hpp"
+#include "pinnpid/pinn_model.hpp"
+
+namespace {
+
+template <typename Scalar>
+using Net = pinnpid::Mlp<Scalar, 7, 64, 4, 4>;
+
+template <typename Scalar>
+const pinnpid::PinnModel<Net<Scalar>>& manipulator_model() {
+  static const auto model = pinnpid::load_pinn_model<Net<Scalar>>(std::string(PINNPID_SOURCE_DIR) + "/models/manipulator.pinn");
+  return model;
+}
+
+template <typename Scalar>
+typename pinnpid::AdaptivePid<Net<Scalar>>::Settings paper_settings(int iterations) {
+  auto s = manipulator_model<Scalar>().default_settings();
+  s.state_weight << Scalar(100), Scalar(100), Scalar(0.01), Scalar(0.01);
+  s.terminal_weight = s.state_weight;
+  s.input_weight.setConstant(Scalar(0.01));
+  s.input_box.lower.setConstant(Scalar(-0.48));
+  s.input_box.upper.setConstant(Scalar(0.48));
+  s.gain_lower.resize(6);
+  s.gain_upper.resize(6);
+  s.gain_lower << 0, 0, -3, -3, 0, 0;
+  s.gain_upper << 3, 3, 3, 3, 3, 3;
+  s.deterministic = true;
+  s.max_iterations = iterations;
+  s.gain_tolerance = Scalar(0);  // always run the full count
+  return s;
+}
+
+template <typename Scalar>
+void BM_CostGradient(benchmark::State& state) {
+  pinnpid::AdaptivePid<Net<Scalar>> controller(manipulator_model<Scalar>().net, paper_settings<Scalar>(1));
+  using State = typename pinnpid::AdaptivePid<Net<Scalar>>::State;
+  const State x(Scalar(-2.0), Scalar(1.5), Scalar(0), Scalar(0));
+  const State reference = State::Zero();
+  Scalar gains[6] = {2, 2, Scalar(0.3), Scalar(0.3), Scalar(0.2), Scalar(0.2)};
+  Scalar gradient[6];
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(controller.cost(x, reference, gains, gradient));
+    benchmark::ClobberMemory();
+  }
+}
+
+template <typename Scalar>
+void BM_Step(benchmark::State& state) {
+  const int iterations = static_cast<int>(state.range(0));
+  pinnpid::AdaptivePid<Net<Scalar>> controller(manipulator_model<Scalar>().net, paper_settings<Scalar>(iterations));
+  using State = typename pinnpid::AdaptivePid<Net<Scalar>>::State;
+  const State start(Scalar(-2.0), Scalar(1.5), Scalar(0), Scalar(0));
+  State x = start;
+  int k = 0;
+  for (auto _ : state) {
+    const auto& result = controller.step(x, State::Zero());
+    benchmark::DoNotOptimize(result.input.data());
+    x = controller.predicted_state(1);
+    if (++k == 200) {  // restart the regulation run now and then, to stay in the transient
+      k = 0;
+      x = start;
+      controller.reset();
+    }
+  }
+}
+
+#define PINNPID_CONTROLLER_BENCHMARK(function, name) \
+  BENCHMARK(function)->Name(name)->Repetitions(5)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond)
+
+PINNPID_CONTROLLER_BENCHMARK(BM_CostGradient<double>, "controller/manipulator/double/cost_gradient");
+PINNPID_CONTROLLER_BENCHMARK(BM_CostGradient<float>, "controller/manipulator/float/cost_gradient");
+PINNPID_CONTROLLER_BENCHMARK(BM_Step<double>, "controller/manipulator/double/step_iterations:1")->Arg(1);
+PINNPID_CONTROLLER_BENCHMARK(BM_Step<double>, "controller/manipulator/double/step_iterations:10")->Arg(10);
+PINNPID_CONTROLLER_BENCHMARK(BM_Step<double>, "controller/manipulator/double/step_iterations:100")->Arg(100);
+PINNPID_CONTROLLER_BENCHMARK(BM_Step<float>, "controller/manipulator/float/step_iterations:1")->Arg(1);
+PINNPID_CONTROLLER_BENCHMARK(BM_Step<float>, "controller/manipulator/float/step_iterations:10")->Arg(10);
+PINNPID_CONTROLLER_BENCHMARK(BM_Step<float>, "controller/manipulator/float/step_iterations:100")->Arg(100);
+
+}  // namespace
