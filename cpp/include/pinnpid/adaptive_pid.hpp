@@ -173,9 +173,24 @@ class AdaptivePid {
       return finish(out, start_ns, timed);
     }
 
+    if (frozen_) {
+      out.termination = Termination::kFrozen;
+      InputVector output;
+      problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
+      hold_prediction(out);
+      apply(out, output);
+      return finish(out, start_ns, timed);
+    }
     optimise(out, start_ns, timed);
     return finish(out, start_ns, timed);
   }
+
+  // Stops (or resumes) the adaptation: while frozen, step() applies the PID law with the gains
+  // of the last good step (status kGainsFrozen); the controller state advances as usual. The
+  // paper's frozen-gain disturbance test, and the fixed-gain PID (frozen from the start with
+  // initial_gains), use this.
+  void freeze_gains(bool frozen) noexcept { frozen_ = frozen; }
+  bool gains_frozen() const noexcept { return frozen_; }
 
   // The horizon cost at `parameters` (parameter_count() entries) for the measured state and
   // reference as step() would see them now, without changing the controller; also its
@@ -548,6 +563,7 @@ class AdaptivePid {
   typename Model::Jacobian jacobian_;
 
   // Controller state.
+  bool frozen_ = false;
   bool has_previous_ = false;
   bool has_reference_ = false;
   int gap_ = 1;

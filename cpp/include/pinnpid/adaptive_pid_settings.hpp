@@ -104,7 +104,9 @@ struct AdaptivePidSettings {
 
   GainStructure gain_structure = GainStructure::kPerCoordinate;
   DerivativeSignal derivative_signal = DerivativeSignal::kErrorDifference;
-  GainSchedule gain_schedule = GainSchedule::kHeld;
+  // kPerStep: lower IAE and settling than kHeld in every scenario measured (README,
+  // "Closed-loop experiments"), at the price of p * horizon optimisation variables.
+  GainSchedule gain_schedule = GainSchedule::kPerStep;
   Quadrature quadrature = Quadrature::kTrapezoid;
   InputSaturation saturation = InputSaturation::kSmooth;
   Scalar saturation_width = Scalar(0.02);  // s of kSmooth, as a fraction of the box half-width

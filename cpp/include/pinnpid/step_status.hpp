@@ -11,6 +11,7 @@ enum class Termination : int {
   kIterationLimit = 1,   // max_iterations Adam steps were taken
   kBudgetExhausted = 2,  // one more iteration would have overrun the time budget
   kSkipped = 3,          // no optimisation ran (a fault forced the fallback, see StepStatus)
+  kFrozen = 4,           // no optimisation ran: the gains are frozen (AdaptivePid::freeze_gains)
 };
 
 // The outcome of a step, most severe first: when several apply, status is the first of them in
@@ -45,9 +46,11 @@ enum class StepStatus : int {
   kConverged = 6,
   kIterationLimit = 7,
   kBudgetExhausted = 8,
+  // The gains are frozen (AdaptivePid::freeze_gains): the PID law with the held gains.
+  kGainsFrozen = 9,
 };
 
-inline constexpr int kStepStatusCount = 9;
+inline constexpr int kStepStatusCount = 10;
 
 constexpr std::uint32_t status_bit(StepStatus status) noexcept {
   return std::uint32_t{1} << static_cast<int>(status);
@@ -61,6 +64,8 @@ constexpr StepStatus status_of(Termination termination) noexcept {
       return StepStatus::kIterationLimit;
     case Termination::kBudgetExhausted:
       return StepStatus::kBudgetExhausted;
+    case Termination::kFrozen:
+      return StepStatus::kGainsFrozen;
     case Termination::kSkipped:
       break;
   }
@@ -95,6 +100,8 @@ constexpr const char* to_string(StepStatus status) noexcept {
       return "iteration_limit";
     case StepStatus::kBudgetExhausted:
       return "budget_exhausted";
+    case StepStatus::kGainsFrozen:
+      return "gains_frozen";
   }
   return "unknown";
 }
@@ -109,6 +116,8 @@ constexpr const char* to_string(Termination termination) noexcept {
       return "budget_exhausted";
     case Termination::kSkipped:
       return "skipped";
+    case Termination::kFrozen:
+      return "frozen";
   }
   return "unknown";
 }

@@ -168,6 +168,7 @@ TEST_P(ExactMsdOptimum, AdamReachesTheIpoptOptimumOfTheSameProblem) {
   pinnpid_test::set_msd_weights(settings);
   settings.input_box.lower.setConstant(-kInputBound);
   settings.input_box.upper.setConstant(kInputBound);
+  settings.gain_schedule = pinnpid::GainSchedule::kHeld;  // the problem written out above
   settings.deterministic = true;
   settings.max_iterations = 20000;
   settings.gain_tolerance = 0.0;
@@ -191,6 +192,9 @@ TEST_P(ExactMsdOptimum, AdamReachesTheIpoptOptimumOfTheSameProblem) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Scenarios, ExactMsdOptimum,
-                         ::testing::Values(Scenario{-0.7, 0.0, 0.0}, Scenario{0.0, 0.0, 0.3}, Scenario{0.4, -0.3, -0.5}));
+                         ::testing::Values(Scenario{-0.7, 0.0, 0.0}, Scenario{0.0, 0.0, 0.3}, Scenario{0.4, -0.3, -0.5}),
+                         [](const ::testing::TestParamInfo<Scenario>& param_info) {
+                           return "Case" + std::to_string(param_info.index);
+                         });
 
 }  // namespace

@@ -1,0 +1,382 @@
+#include "closed_loop.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <complex>
+#include <limits>
+#include <memory>
+#include <random>
+#include <stdexcept>
+
+#include "input_sequence_mpc.hpp"
+#include "pinnpid/adaptive_pid.hpp"
+#include "pinnpid/mlp.hpp"
+#include "pinnpid/pinn_model.hpp"
+#include "pinnpid/plants/mass_spring_damper.hpp"
+#include "pinnpid/plants/plant_flow.hpp"
+#include "pinnpid/plants/two_link_manipulator.hpp"
+#include "pinnpid/sim/zoh_simulator.hpp"
+
+#ifndef PINNPID_SOURCE_DIR
+#define PINNPID_SOURCE_DIR "."
+#endif
+
+namespace pinnpid::scenarios {
+
+namespace {
+
+using ManipulatorNet = Mlp<double, 7, 64, 4, 4>;
+using MsdNet = Mlp<double, 4, 32, 3, 2>;
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+struct ControllerOutput {
+  Eigen::VectorXd input, gains;
+  double cost = kNaN;
+  int iterations = 0;
+  double compute_us = 0.0;
+  std::string status = "-";
+};
+
+class LoopController {
+ public:
+  virtual ~LoopController() = default;
+  virtual ControllerOutput step(const Eigen::VectorXd& measured, const Eigen::MatrixXd& window) = 0;
+  virtual void freeze() {}
+};
+
+GainSchedule parse_schedule(const std::string& name) {
+  if (name == "held") return GainSchedule::kHeld;
+  if (name == "per-step") return GainSchedule::kPerStep;
+  if (name == "one-step-ahead") return GainSchedule::kOneStepAhead;
+  throw std::invalid_argument("unknown gain schedule '" + name + "' (held, per-step, one-step-ahead)");
+}
+DerivativeSignal parse_derivative(const std::string& name) {
+  if (name == "error-difference") return DerivativeSignal::kErrorDifference;
+  if (name == "velocity-error") return DerivativeSignal::kVelocityError;
+  throw std::invalid_argument("unknown derivative signal '" + name + "' (error-difference, velocity-error)");
+}
+Quadrature parse_quadrature(const std::string& name) {
+  if (name == "trapezoid") return Quadrature::kTrapezoid;
+  if (name == "simpson") return Quadrature::kSimpson;
+  throw std::invalid_argument("unknown quadrature '" + name + "' (trapezoid, simpson)");
+}
+
+// AdaptivePid on a PINN; with `frozen` the fixed-gain PID (same law, gains never adapted).
+template <class Net, class Constraint>
+class AdaptiveLoop : public LoopController {
+ public:
+  using Controller = AdaptivePid<Net, 20, Constraint>;
+
+  AdaptiveLoop(const std::string& path, const Scenario& sc, const RunOptions& options, bool fixed)
+      : model_(std::make_unique<PinnModel<Net>>(load_pinn_model<Net>(path))) {
+    auto s = model_->default_settings();
+    s.state_weight = sc.state_weight;
+    s.terminal_weight = sc.state_weight;
+    s.input_weight = sc.input_weight;
+    s.input_box.lower = sc.input_lower;
+    s.input_box.upper = sc.input_upper;
+    s.gain_lower = sc.gain_lower;
+    s.gain_upper = sc.gain_upper;
+    if (fixed) s.initial_gains = sc.fixed_gains;
+    s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
+    s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
+    if (options.budget_us > 0.0) s.budget_us = options.budget_us;
+    s.deterministic = options.deterministic;
+    s.gain_schedule = parse_schedule(options.gain_schedule);
+    s.derivative_signal = parse_derivative(options.derivative);
+    s.quadrature = parse_quadrature(options.quadrature);
+    if (options.regularization >= 0.0) s.regularization_weight = options.regularization;
+    pid_ = std::make_unique<Controller>(model_->net, s);
+    if (fixed) pid_->freeze_gains(true);
+  }
+
+  ControllerOutput step(const Eigen::VectorXd& measured, const Eigen::MatrixXd& window) override {
+    const typename Controller::State x = measured;
+    const auto& r = pid_->step(x, window);
+    ControllerOutput out;
+    out.input = r.input;
+    out.gains = r.gains;
+    out.cost = r.cost;
+    out.iterations = r.iterations;
+    out.compute_us = r.compute_us;
+    out.status = to_string(r.status);
+    return out;
+  }
+  void freeze() override { pid_->freeze_gains(true); }
+
+ private:
+  std::unique_ptr<PinnModel<Net>> model_;
+  std::unique_ptr<Controller> pid_;
+};
+
+template <class Model>
+class MpcLoop : public LoopController {
+ public:
+  MpcLoop(std::unique_ptr<Model> model, const Scenario& sc, const RunOptions& options) : model_(std::move(model)) {
+    InputSequenceMpcSettings s;
+    s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
+    s.dt = sc.dt;
+    s.state_weight = sc.state_weight;
+    s.terminal_weight = sc.state_weight;
+    s.input_weight = sc.input_weight;
+    s.input_lower = sc.input_lower;
+    s.input_upper = sc.input_upper;
+    if (options.max_iterations >= 0) s.max_iterations = options.max_iterations;
+    s.budget_us = options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt;
+    if (options.deterministic) s.budget_us = 0.0;
+    mpc_ = std::make_unique<InputSequenceMpc<Model>>(*model_, s);
+  }
+  ControllerOutput step(const Eigen::VectorXd& measured, const Eigen::MatrixXd& window) override {
+    const InputSequenceMpcResult r = mpc_->step(measured, window);
+    ControllerOutput out;
+    out.input = r.input;
+    out.gains.resize(0);
+    out.cost = r.cost;
+    out.iterations = r.iterations;
+    out.compute_us = r.compute_us;
+    out.status = r.status;
+    return out;
+  }
+
+ private:
+  std::unique_ptr<Model> model_;
+  std::unique_ptr<InputSequenceMpc<Model>> mpc_;
+};
+
+template <class Net>
+std::unique_ptr<Net> load_net(const std::string& path) {
+  return std::make_unique<Net>(load_pinn_model<Net>(path).net);
+}
+
+std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOptions& options,
+                                                const std::string& path) {
+  const std::string& name = options.controller;
+  const bool manipulator = sc.plant == PlantKind::kManipulator;
+  if (name == "adaptive" || name == "fixed") {
+    const bool fixed = name == "fixed";
+    if (manipulator) return std::make_unique<AdaptiveLoop<ManipulatorNet, NoGainConstraint>>(path, sc, options, fixed);
+    if (sc.stability_constraint && !fixed) {
+      return std::make_unique<AdaptiveLoop<MsdNet, MsdRouthHurwitz>>(path, sc, options, fixed);
+    }
+    return std::make_unique<AdaptiveLoop<MsdNet, NoGainConstraint>>(path, sc, options, fixed);
+  }
+  if (name == "pinn-mpc") {
+    if (manipulator) return std::make_unique<MpcLoop<ManipulatorNet>>(load_net<ManipulatorNet>(path), sc, options);
+    return std::make_unique<MpcLoop<MsdNet>>(load_net<MsdNet>(path), sc, options);
+  }
+  if (name == "nominal-mpc") {
+    if (manipulator) {
+      using Flow = PlantFlow<TwoLinkManipulator<double>>;
+      return std::make_unique<MpcLoop<Flow>>(std::make_unique<Flow>(), sc, options);
+    }
+    using Flow = PlantFlow<MassSpringDamper<double>>;
+    return std::make_unique<MpcLoop<Flow>>(std::make_unique<Flow>(), sc, options);
+  }
+  throw std::invalid_argument("unknown controller '" + name + "' (adaptive, fixed, pinn-mpc, nominal-mpc)");
+}
+
+double percentile(std::vector<double> values, double q) {
+  if (values.empty()) return kNaN;
+  std::sort(values.begin(), values.end());
+  return values[static_cast<std::size_t>(q * static_cast<double>(values.size() - 1))];
+}
+
+}  // namespace
+
+FrozenLoop analyse_frozen_loop(double kp, double ki, double kd, double mass, double damping, double stiffness) {
+  // Closed loop M s^3 + (D + Kd) s^2 + (K + Kp) s + Ki (Ki > 0), or M s^2 + (D + Kd) s + K + Kp.
+  // Ki < 0 makes the constant coefficient negative: a right-half-plane root. Ki == 0 leaves the
+  // PD loop's quadratic (the root at s = 0 of the cubic form cancels with the integrator).
+  const double a2 = damping + kd, a1 = stiffness + kp;
+  const bool stable = ki > 0.0    ? (a2 > 0.0 && a1 > 0.0 && a2 * a1 > mass * ki)
+                      : ki == 0.0 ? (a2 > 0.0 && a1 > 0.0)
+                                  : false;
+  const auto loop = [&](double w) {
+    const std::complex<double> s(0.0, w);
+    return (kp + ki / s + kd * s) / (mass * s * s + damping * s + stiffness);
+  };
+  double distance = std::numeric_limits<double>::infinity();
+  double crossover = kNaN;
+  const int points = 4000;
+  double previous_w = 0.0, previous_gain = 0.0;
+  for (int i = 0; i < points; ++i) {
+    const double w = std::pow(10.0, -3.0 + 6.0 * i / (points - 1));
+    const std::complex<double> l = loop(w);
+    distance = std::min(distance, std::abs(1.0 + l));
+    const double gain = std::abs(l);
+    if (i > 0 && (previous_gain - 1.0) * (gain - 1.0) <= 0.0) {
+      double lo = previous_w, hi = w;  // bisection on log |L| between the grid points
+      for (int b = 0; b < 60; ++b) {
+        const double mid = std::sqrt(lo * hi);
+        ((std::abs(loop(lo)) - 1.0) * (std::abs(loop(mid)) - 1.0) <= 0.0 ? hi : lo) = mid;
+      }
+      crossover = std::sqrt(lo * hi);  // the last (highest) crossing wins
+    }
+    previous_w = w;
+    previous_gain = gain;
+  }
+  return {stable ? distance : -distance, crossover};
+}
+
+RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>& rows) {
+  RunMetrics m;
+  const int steps = static_cast<int>(rows.size()) - 1;  // the last row is the end state
+  std::vector<double> starts;
+  for (const ReferenceStep& step : sc.reference) {
+    if (step.time < sc.duration) starts.push_back(step.time);
+  }
+  for (int c : sc.controlled) {
+    CoordinateMetrics cm;
+    cm.index = c;
+    for (int k = 0; k < steps; ++k) {
+      const double e = rows[static_cast<std::size_t>(k)].reference(c) - rows[static_cast<std::size_t>(k)].x(c);
+      cm.iae += std::fabs(e) * sc.dt;
+      cm.ise += e * e * sc.dt;
+    }
+    for (std::size_t s = 0; s < starts.size(); ++s) {
+      const double t0 = starts[s];
+      const double t1 = s + 1 < starts.size() ? starts[s + 1] : sc.duration;
+      const Eigen::VectorXd target = sc.reference_at(t0);
+      const Eigen::VectorXd before = s == 0 ? Eigen::VectorXd(sc.x0) : sc.reference_at(starts[s - 1]);
+      double largest = 0.0;
+      for (int other : sc.controlled) largest = std::max(largest, std::fabs(target(other) - before(other)));
+      const double size = target(c) - before(c);
+      const double band = 0.02 * (std::fabs(size) > 1e-12 ? std::fabs(size) : largest);
+      double settled_at = kNaN, peak = 0.0, tail_sum = 0.0, after = 0.0;
+      int tail_count = 0;
+      for (int k = 0; k <= steps; ++k) {
+        const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
+        if (row.t < t0 - 1e-9 || row.t > t1 + 1e-9) continue;
+        const double e = target(c) - row.x(c);
+        if (std::fabs(e) > band) {
+          settled_at = kNaN;
+        } else if (std::isnan(settled_at)) {
+          settled_at = row.t - t0;
+        }
+        if (std::fabs(size) > 1e-12) peak = std::max(peak, -e * (size > 0 ? 1.0 : -1.0));
+        if (row.t >= t1 - 2.0 - 1e-9) {
+          tail_sum += std::fabs(e);
+          ++tail_count;
+        }
+        if (row.t >= t0 + 2.0 - 1e-9) after = std::max(after, std::fabs(e));
+      }
+      cm.step_times.push_back(t0);
+      cm.settling_time.push_back(band > 0.0 ? settled_at : kNaN);
+      cm.overshoot.push_back(std::fabs(size) > 1e-12 ? peak / std::fabs(size) : kNaN);
+      cm.steady_state_error.push_back(tail_count ? tail_sum / tail_count : kNaN);
+      cm.max_error_after_2s.push_back(after);
+    }
+    m.coordinates.push_back(cm);
+  }
+  std::vector<double> compute;
+  for (int k = 0; k < steps; ++k) {
+    const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
+    m.status_share[row.status] += 1.0 / steps;
+    compute.push_back(row.compute_us);
+  }
+  m.compute_median_us = percentile(compute, 0.5);
+  m.compute_p99_us = percentile(compute, 0.99);
+  m.compute_max_us = percentile(compute, 1.0);
+  if (sc.plant == PlantKind::kMsd && !rows.empty() && rows.front().gains.size() == 3) {
+    const MassSpringDamperParams p{};
+    double sum = 0.0;
+    int count = 0;
+    m.min_stability_margin = std::numeric_limits<double>::infinity();
+    for (int k = 0; k < steps; ++k) {
+      const Eigen::VectorXd& g = rows[static_cast<std::size_t>(k)].gains;
+      const FrozenLoop f = analyse_frozen_loop(g(0), g(1), g(2), p.mass, p.damping, p.stiffness);
+      m.margin_t.push_back(rows[static_cast<std::size_t>(k)].t);
+      m.stability_margin.push_back(f.stability_margin);
+      m.crossover_rad_s.push_back(f.crossover_rad_s);
+      m.min_stability_margin = std::min(m.min_stability_margin, f.stability_margin);
+      if (std::isfinite(f.crossover_rad_s)) {
+        sum += f.crossover_rad_s;
+        ++count;
+      }
+    }
+    m.mean_crossover_rad_s = count ? sum / count : kNaN;
+  }
+  return m;
+}
+
+RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
+  const auto wall_start = std::chrono::steady_clock::now();
+  const bool manipulator = sc.plant == PlantKind::kManipulator;
+  const std::string path = !options.model_path.empty()
+                               ? options.model_path
+                               : std::string(PINNPID_SOURCE_DIR) + (manipulator ? "/models/manipulator.pinn" : "/models/msd.pinn");
+  std::unique_ptr<LoopController> controller = make_controller(sc, options, path);
+  ZohSimulator plant = manipulator ? ZohSimulator(TwoLinkManipulator<double>()) : ZohSimulator(MassSpringDamper<double>());
+  const int horizon = options.horizon > 0 ? options.horizon : sc.horizon;
+  const double noise = options.noise >= 0.0 ? options.noise : sc.noise;
+  std::mt19937_64 rng(options.seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+
+  RunResult result;
+  result.scenario = sc.name;
+  result.controller = options.controller;
+  result.plant = manipulator ? "manipulator" : "msd";
+  result.dt = sc.dt;
+  result.controlled = sc.controlled;
+  if (options.controller == "adaptive" || options.controller == "fixed") result.gain_names = sc.gain_names;
+  result.settings = {{"model", options.controller == "nominal-mpc" ? "plant equations (RK4, 50 steps)" : path},
+                     {"horizon", std::to_string(horizon)},
+                     {"noise", std::to_string(noise)},
+                     {"seed", std::to_string(options.seed)},
+                     {"deterministic", options.deterministic ? "true" : "false"},
+                     {"budget_us", std::to_string(options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt)},
+                     {"gain_schedule", options.gain_schedule},
+                     {"derivative", options.derivative},
+                     {"quadrature", options.quadrature},
+                     {"preview", options.preview ? "true" : "false"},
+                     {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : 1.0)}};
+
+  Eigen::VectorXd x = options.x0.size() ? options.x0 : sc.x0;
+  if (x.size() != sc.state_size()) throw std::invalid_argument("--x0 needs " + std::to_string(sc.state_size()) + " values");
+  const int steps = sc.steps();
+  bool frozen = false;
+  for (int k = 0; k < steps; ++k) {
+    const double t = k * sc.dt;
+    if (sc.freeze_time >= 0.0 && !frozen && t >= sc.freeze_time - 1e-9) {
+      controller->freeze();
+      frozen = true;
+    }
+    Eigen::VectorXd measured = x;
+    if (noise > 0.0) {
+      for (Eigen::Index i = 0; i < measured.size(); ++i) measured(i) *= 1.0 + noise * normal(rng);
+    }
+    const Eigen::MatrixXd window = options.preview ? sc.reference_window(t, horizon)
+                                                   : Eigen::MatrixXd(sc.reference_at(t).replicate(1, horizon + 1));
+    const ControllerOutput out = controller->step(measured, window);
+    TrajectoryRow row;
+    row.t = t;
+    row.x = x;
+    row.reference = sc.reference_at(t);
+    row.input = out.input;
+    row.gains = out.gains;
+    row.cost = out.cost;
+    row.iterations = out.iterations;
+    row.compute_us = out.compute_us;
+    row.status = out.status;
+    result.rows.push_back(row);
+    Eigen::VectorXd applied = out.input;
+    if (frozen) applied.array() += sc.disturbance;  // load disturbance on the plant input
+    x = plant.advance(x, applied, sc.dt);
+  }
+  TrajectoryRow end;
+  end.t = steps * sc.dt;
+  end.x = x;
+  end.reference = sc.reference_at(end.t);
+  end.input = Eigen::VectorXd::Constant(sc.input_size(), kNaN);
+  end.gains = Eigen::VectorXd::Constant(static_cast<Eigen::Index>(result.gain_names.size()), kNaN);
+  end.cost = kNaN;
+  end.compute_us = kNaN;
+  end.status = "-";
+  result.rows.push_back(end);
+  result.metrics = compute_metrics(sc, result.rows);
+  result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  return result;
+}
+
+}  // namespace pinnpid::scenarios

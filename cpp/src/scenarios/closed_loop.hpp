@@ -1,0 +1,92 @@
+// Closed-loop runs of a Scenario: a controller (adaptive, fixed, pinn-mpc, nominal-mpc) against
+// the CVODE plant, the controller seeing the (optionally noisy) measured state; the trajectory
+// and the metrics of the README.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "scenario.hpp"
+
+namespace pinnpid::scenarios {
+
+struct RunOptions {
+  std::string controller = "adaptive";  // adaptive | fixed | pinn-mpc | nominal-mpc
+  std::string model_path;               // empty: models/<plant>.pinn of the source tree
+  Eigen::VectorXd x0;                   // empty: the scenario's
+  double budget_us = -1.0;              // per-step budget; < 0: 10 % of dt
+  int max_iterations = -1;              // < 0: the scenario's
+  double noise = -1.0;                  // < 0: the scenario's
+  std::uint64_t seed = 1;
+  bool deterministic = false;           // adaptive: fixed iteration count, no clock
+  // Adaptive-controller variants (the options of AdaptivePidSettings), by name.
+  std::string gain_schedule = "per-step";      // held | per-step | one-step-ahead
+  std::string derivative = "error-difference";  // error-difference | velocity-error
+  std::string quadrature = "trapezoid";        // trapezoid | simpson
+  int horizon = -1;                             // < 0: the scenario's
+  double regularization = -1.0;                 // mu of Theta; < 0: the paper's 1
+  // Whether the controller sees the future reference over its horizon (preview) or only the
+  // current one, held (a PID without knowledge of the schedule).
+  bool preview = false;
+};
+
+struct TrajectoryRow {
+  double t = 0.0;
+  Eigen::VectorXd x, reference, input, gains;
+  double cost = 0.0;
+  int iterations = 0;
+  double compute_us = 0.0;
+  std::string status;
+};
+
+struct CoordinateMetrics {
+  int index = 0;
+  std::vector<double> step_times;        // start of each reference segment
+  std::vector<double> settling_time;     // per segment, from its start; NaN: not settled
+  std::vector<double> overshoot;         // per segment, as a fraction of the step size
+  std::vector<double> steady_state_error;  // per segment: mean |e| over its last 2 s
+  std::vector<double> max_error_after_2s;  // per segment: max |e| from 2 s after its start
+  double iae = 0.0;
+  double ise = 0.0;
+};
+
+struct RunMetrics {
+  std::vector<CoordinateMetrics> coordinates;
+  std::map<std::string, double> status_share;
+  double compute_median_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
+  // MSD only: the frozen-gain loop L_k(s) = (Kp + Ki/s + Kd s) / (M s^2 + D s + K) per step.
+  std::vector<double> margin_t, stability_margin, crossover_rad_s;
+  double mean_crossover_rad_s = 0.0;
+  double min_stability_margin = 0.0;
+};
+
+struct RunResult {
+  std::string scenario, controller, plant;
+  double dt = 0.0;
+  std::vector<int> controlled;
+  std::vector<std::string> gain_names;
+  std::vector<TrajectoryRow> rows;  // one per control step, plus the end state
+  RunMetrics metrics;
+  double wall_s = 0.0;
+  std::map<std::string, std::string> settings;  // what was run, for the report
+};
+
+RunResult run_scenario(const Scenario& scenario, const RunOptions& options);
+
+RunMetrics compute_metrics(const Scenario& scenario, const std::vector<TrajectoryRow>& rows);
+
+// The frozen-gain analysis of one gain vector [Kp, Ki, Kd] on M s^2 + D s + K.
+struct FrozenLoop {
+  double stability_margin;  // signed distance of the Nyquist curve to -1 (negative: unstable)
+  double crossover_rad_s;   // |L(j w)| = 1 (the largest such w); NaN if none
+};
+FrozenLoop analyse_frozen_loop(double kp, double ki, double kd, double mass, double damping, double stiffness);
+
+void write_trajectory_csv(const RunResult& result, const std::string& path);
+std::string metrics_json(const RunResult& result);
+
+}  // namespace pinnpid::scenarios

@@ -1,0 +1,60 @@
+// The paper's closed-loop experiments as data (REFERENCE.md section 2): plant, initial state,
+// reference, weights, boxes, the paper's fixed gains, sensor noise, frozen-gain disturbance.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace pinnpid::scenarios {
+
+enum class PlantKind { kManipulator, kMsd };
+
+struct ReferenceStep {
+  double time;              // from this time on [s]
+  Eigen::VectorXd target;   // the reference state (velocities 0)
+};
+
+struct Scenario {
+  std::string name;
+  std::string description;
+  PlantKind plant = PlantKind::kMsd;
+  double dt = 0.2;
+  double duration = 40.0;
+  Eigen::VectorXd x0;
+  std::vector<ReferenceStep> reference;  // piecewise constant, first step at t = 0
+  std::vector<int> controlled;           // state indices the PID acts on (and the metrics use)
+  // (P6) weights and boxes.
+  Eigen::VectorXd state_weight;   // diagonal of Q (= Q_T)
+  Eigen::VectorXd input_weight;   // diagonal of R
+  Eigen::VectorXd input_lower, input_upper;
+  Eigen::VectorXd gain_lower, gain_upper;  // [Kp..., Ki..., Kd...]
+  std::vector<std::string> gain_names;
+  int horizon = 20;
+  int max_iterations = 16000;
+  // The paper's fixed-gain PID for this plant.
+  Eigen::VectorXd fixed_gains;
+  // Sensor noise: measured = x .* (1 + noise * N(0, 1)), per coordinate.
+  double noise = 0.0;
+  // Stability-constrained variant (MSD Routh-Hurwitz barrier).
+  bool stability_constraint = false;
+  // Frozen-gain disturbance test: from freeze_time on the gains stay at their value then and
+  // the load disturbance is added to the plant input. freeze_time < 0: none.
+  double freeze_time = -1.0;
+  double disturbance = 0.0;
+
+  int state_size() const { return static_cast<int>(x0.size()); }
+  int input_size() const { return static_cast<int>(input_lower.size()); }
+  int steps() const;
+  // The reference at time t (the step active at t).
+  Eigen::VectorXd reference_at(double t) const;
+  // Columns: reference at t + j dt, j = 0..horizon.
+  Eigen::MatrixXd reference_window(double t, int horizon) const;
+};
+
+// The scenarios by name; throws std::invalid_argument (listing the names) for an unknown one.
+const Scenario& find_scenario(const std::string& name);
+const std::vector<Scenario>& all_scenarios();
+
+}  // namespace pinnpid::scenarios

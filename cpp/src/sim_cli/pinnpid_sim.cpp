@@ -1,0 +1,123 @@
+// pinnpid-sim: one closed-loop experiment of the paper against the CVODE plant.
+//
+//   pinnpid-sim --scenario NAME --controller NAME [--model FILE] [--x0 a,b,c,d] [--budget-us N]
+//               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
+//               [--gain-schedule held|per-step|one-step-ahead]
+//               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
+//               [--horizon N] [--mu MU] [--preview] [--out DIR] [--json]
+//
+// --preview shows the controllers the future reference over their horizon; by default they
+// see only the current reference (held over the horizon), as a PID in a plant would.
+//
+// --out DIR writes DIR/trajectory.csv and DIR/metrics.json; --json prints the metrics as one
+// JSON object on stdout. Without either it prints a short summary.
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "closed_loop.hpp"
+
+namespace {
+
+using namespace pinnpid::scenarios;
+
+void usage(std::ostream& out) {
+  out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|pinn-mpc|nominal-mpc [--model FILE]\n"
+         "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
+         "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
+         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--out DIR] [--json]\nscenarios:\n";
+  for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
+}
+
+double parse_double(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0') throw std::invalid_argument(flag + " needs a number, got '" + text + "'");
+  return v;
+}
+
+Eigen::VectorXd parse_vector(const std::string& flag, const std::string& text) {
+  std::vector<double> values;
+  std::stringstream in(text);
+  std::string item;
+  while (std::getline(in, item, ',')) values.push_back(parse_double(flag, item));
+  return Eigen::Map<Eigen::VectorXd>(values.data(), static_cast<Eigen::Index>(values.size()));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    std::string scenario_name, out_dir;
+    bool json = false;
+    RunOptions options;
+    options.controller.clear();
+    for (int i = 1; i < argc; ++i) {
+      const std::string flag = argv[i];
+      const auto value = [&]() -> std::string {
+        if (i + 1 >= argc) throw std::invalid_argument(flag + " needs a value");
+        return argv[++i];
+      };
+      if (flag == "--scenario") scenario_name = value();
+      else if (flag == "--controller") options.controller = value();
+      else if (flag == "--model") options.model_path = value();
+      else if (flag == "--x0") options.x0 = parse_vector(flag, value());
+      else if (flag == "--budget-us") options.budget_us = parse_double(flag, value());
+      else if (flag == "--max-iters") options.max_iterations = static_cast<int>(parse_double(flag, value()));
+      else if (flag == "--noise") options.noise = parse_double(flag, value());
+      else if (flag == "--seed") options.seed = static_cast<std::uint64_t>(parse_double(flag, value()));
+      else if (flag == "--deterministic") options.deterministic = true;
+      else if (flag == "--preview") options.preview = true;
+      else if (flag == "--mu") options.regularization = parse_double(flag, value());
+      else if (flag == "--gain-schedule") options.gain_schedule = value();
+      else if (flag == "--derivative") options.derivative = value();
+      else if (flag == "--quadrature") options.quadrature = value();
+      else if (flag == "--horizon") options.horizon = static_cast<int>(parse_double(flag, value()));
+      else if (flag == "--out") out_dir = value();
+      else if (flag == "--json") json = true;
+      else if (flag == "--help" || flag == "-h") {
+        usage(std::cout);
+        return 0;
+      } else {
+        throw std::invalid_argument("unknown option '" + flag + "'");
+      }
+    }
+    if (scenario_name.empty() || options.controller.empty()) throw std::invalid_argument("--scenario and --controller are required");
+    const Scenario& scenario = find_scenario(scenario_name);
+    if (options.deterministic && options.max_iterations < 0 &&
+        (options.controller == "adaptive")) {
+      throw std::invalid_argument("--deterministic needs --max-iters (the iteration count replaces the time budget)");
+    }
+    const RunResult result = run_scenario(scenario, options);
+    const std::string metrics = metrics_json(result);
+    if (!out_dir.empty()) {
+      std::filesystem::create_directories(out_dir);
+      write_trajectory_csv(result, out_dir + "/trajectory.csv");
+      std::ofstream(out_dir + "/metrics.json") << metrics << "\n";
+    }
+    if (json) {
+      std::cout << metrics << std::endl;
+    } else {
+      std::printf("%s / %s: %zu steps in %.1f s wall\n", result.scenario.c_str(), result.controller.c_str(),
+                  result.rows.size() - 1, result.wall_s);
+      for (const CoordinateMetrics& c : result.metrics.coordinates) {
+        std::printf("  x%d: IAE %.4g, ISE %.4g, settling [s]:", c.index, c.iae, c.ise);
+        for (double s : c.settling_time) std::printf(" %.3g", s);
+        std::printf("\n");
+      }
+      std::printf("  compute per step [us]: median %.0f, p99 %.0f, max %.0f\n", result.metrics.compute_median_us,
+                  result.metrics.compute_p99_us, result.metrics.compute_max_us);
+      if (!out_dir.empty()) std::printf("  wrote %s/trajectory.csv and %s/metrics.json\n", out_dir.c_str(), out_dir.c_str());
+    }
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "pinnpid-sim: " << e.what() << "\n";
+    usage(std::cerr);
+    return 2;
+  }
+}
