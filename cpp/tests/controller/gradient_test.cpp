@@ -200,6 +200,7 @@ TEST(BarrierGradient, RhoScalesTheBarrierTerm) {
   static const auto model = pinnpid_test::load_msd<double>();
   auto settings = pinnpid_test::msd_settings(model);
   settings.deterministic = true;
+  settings.gain_schedule = GainSchedule::kHeld;  // one gain vector: the 3 values below
   pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz> with(model.net, settings);
   pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20> without(model.net, settings);
   const Eigen::Vector2d x(0.2, 0.0);
