@@ -433,10 +433,21 @@ class AdaptivePid {
     return change;
   }
 
-  static std::int64_t recent_max(const std::array<std::int64_t, 8>& history) noexcept {
-    std::int64_t m = 0;
-    for (std::int64_t value : history) m = value > m ? value : m;
-    return m;
+  // The median of the recorded durations (zeros are slots not yet filled). A median, not a
+  // maximum: one preempted iteration must not inflate the estimate, or the budget check would
+  // refuse every iteration from then on and the estimate would never be refreshed.
+  static std::int64_t recent_median(const std::array<std::int64_t, 8>& history) noexcept {
+    std::array<std::int64_t, 8> sorted{};
+    int count = 0;
+    for (std::int64_t value : history) {
+      if (value <= 0) continue;
+      int i = count++;
+      for (; i > 0 && sorted[static_cast<std::size_t>(i - 1)] > value; --i) {
+        sorted[static_cast<std::size_t>(i)] = sorted[static_cast<std::size_t>(i - 1)];
+      }
+      sorted[static_cast<std::size_t>(i)] = value;
+    }
+    return count == 0 ? 0 : sorted[static_cast<std::size_t>(count / 2)];
   }
 
   void optimise(StepResult& out, std::int64_t start_ns, bool timed) noexcept {
@@ -456,8 +467,8 @@ class AdaptivePid {
         before = settings_.clock.now();
         // The final evaluation (forward only) costs less than an iteration; until it has been
         // measured once, an iteration's estimate stands in for it.
-        const std::int64_t iteration_estimate = recent_max(iteration_ns_);
-        const std::int64_t final_estimate = final_measured_ ? recent_max(final_ns_) : iteration_estimate;
+        const std::int64_t iteration_estimate = recent_median(iteration_ns_);
+        const std::int64_t final_estimate = final_measured_ ? recent_median(final_ns_) : iteration_estimate;
         const double need = grow * static_cast<double>(iteration_estimate + final_estimate);
         if (static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
           out.termination = Termination::kBudgetExhausted;

@@ -16,9 +16,13 @@ namespace {
 
 struct Timing {
   double median_us, p99_us, max_us;
+  int max_step;
   int median_iterations;
   int budget_steps;
 };
+
+template <typename Scalar>
+using Net = pinnpid_test::ManipulatorNet<Scalar>;
 
 template <typename Scalar>
 Timing run(double budget_us) {
@@ -42,21 +46,25 @@ Timing run(double budget_us) {
     times.push_back(std::chrono::duration<double, std::micro>(stop - start).count());
     iterations.push_back(result.iterations);
     budget_steps += result.termination == pinnpid::Termination::kBudgetExhausted;
-    x = controller.predicted_state(1);  // the model as the plant
+    // The model as the plant, kept inside its training box.
+    typename Net<Scalar>::Input z;
+    z << Scalar(settings.dt), x, result.input;
+    x = model.state_box.clamp(model.net.forward(z));
   }
+  const int max_step = static_cast<int>(std::max_element(times.begin(), times.end()) - times.begin());
   std::vector<double> sorted = times;
   std::sort(sorted.begin(), sorted.end());
   std::sort(iterations.begin(), iterations.end());
-  return {sorted[sorted.size() / 2], sorted[static_cast<std::size_t>(0.99 * (sorted.size() - 1))], sorted.back(),
+  return {sorted[sorted.size() / 2], sorted[static_cast<std::size_t>(0.99 * (sorted.size() - 1))], sorted.back(), max_step,
           iterations[iterations.size() / 2], budget_steps};
 }
 
 // `binding`: the budget is expected to stop (nearly) every step; with a generous budget the
 // optimiser may converge first.
 void check(double budget_us, const Timing& t, const char* what, bool binding) {
-  std::printf("%s, budget %.0f us: step time median %.1f us, p99 %.1f us (%.3f B), max %.1f us (%.3f B); "
+  std::printf("%s, budget %.0f us: step time median %.1f us, p99 %.1f us (%.3f B), max %.1f us (%.3f B) at step %d; "
               "median %d iterations; %d of 500 steps stopped by the budget\n",
-              what, budget_us, t.median_us, t.p99_us, t.p99_us / budget_us, t.max_us, t.max_us / budget_us,
+              what, budget_us, t.median_us, t.p99_us, t.p99_us / budget_us, t.max_us, t.max_us / budget_us, t.max_step,
               t.median_iterations, t.budget_steps);
   EXPECT_LE(t.p99_us, 1.05 * budget_us);
   EXPECT_LE(t.max_us, 1.5 * budget_us);

@@ -241,6 +241,8 @@ TEST(AdaptivePidDeterminism, IterationCapGivesBitIdenticalRuns) {
 // Simulated time: the model advances it by 5 us per evaluation (so an iteration of the
 // 20-step horizon costs 100 us, as does the final forward rollout); reading it is free.
 std::int64_t simulated_ns = 0;
+long evaluations = 0;
+long spike_at = -1;  // this evaluation takes 10 ms more (a preemption)
 std::int64_t read_simulated(void*) noexcept { return simulated_ns; }
 
 struct SlowManipulator {
@@ -253,12 +255,13 @@ struct SlowManipulator {
   using Jacobian = Net::Jacobian;
   using Workspace = Net::Workspace;
   const Net* net;
+  static void advance() noexcept { simulated_ns += ++evaluations == spike_at ? 10'005'000 : 5000; }
   void forward(const Input& z, Output& y, Workspace& ws) const noexcept {
-    simulated_ns += 5000;
+    advance();
     net->forward(z, y, ws);
   }
   void forward_and_jacobian(const Input& z, Output& y, Jacobian& J, Workspace& ws) const noexcept {
-    simulated_ns += 5000;
+    advance();
     net->forward_and_jacobian(z, y, J, ws);
   }
 };
@@ -282,6 +285,28 @@ TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
     EXPECT_LE(result.compute_us, settings.budget_us) << "step " << k;
     EXPECT_GE(result.compute_us, settings.budget_us - 100.0) << "step " << k;
   }
+}
+
+// One preempted iteration (10 ms in a 2 ms budget) overruns its own step, but must not stop the
+// optimiser in later steps: the estimate is a median, not a maximum.
+TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
+  const SlowManipulator model{&manipulator_model().net};
+  auto settings = manipulator_settings();
+  settings.deterministic = false;
+  settings.max_iterations = 1000;
+  settings.budget_us = 2000.0;
+  settings.budget_margin = 0.0;
+  settings.clock = pinnpid::ClockSource{&read_simulated, nullptr};
+  pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
+  evaluations = 0;
+  spike_at = 700;  // inside the second step
+  for (int k = 0; k < 6; ++k) {
+    const auto& result = controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero());
+    if (k >= 2) {
+      EXPECT_EQ(result.iterations, 19) << "step " << k;
+    }
+  }
+  spike_at = -1;
 }
 
 TEST(AdaptivePidAntiWindup, SaturatedInputStopsTheIntegrator) {
