@@ -8,7 +8,7 @@ have the same plant and controlled coordinates), one colour per run, labelled by
 
   (a) controlled states with the reference (dashed), one subplot per controlled coordinate;
   (b) |tracking error| of the controlled coordinates on a log axis (steps whose solver status is
-      not "converged" or "-" are marked with x);
+      not a normal stop (converged, iteration/budget limit, frozen) are marked with x);
   (c) applied inputs (zero-order hold);
   (d) gains over time, one subplot per run that has gains, one line per gain.
 
@@ -42,7 +42,9 @@ from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 #: Statuses that mean "nothing went wrong at this step".
-NORMAL_STATUSES = frozenset({"converged", "-"})
+# Statuses of a normal step (how the optimiser stopped); anything else is a fault and is marked.
+NORMAL_STATUSES = frozenset({"converged", "iteration_limit", "budget_exhausted", "gains_frozen",
+                             "acceptable", "-"})
 
 #: Columns after x*, ref*, u*, gain* in trajectory.csv, in this order.
 TRAILING_COLUMNS = ("cost", "iterations", "compute_us", "status")
@@ -300,7 +302,7 @@ def plot_scenario(runs: list[Run], title: str | None = None) -> Figure:
             abnormal = [k for k, s in enumerate(r.statuses) if s not in NORMAL_STATUSES]
             if abnormal:
                 ax_b.semilogy(r.t[abnormal], err[abnormal], "x", color=colour, ms=4,
-                              label=f"{label}: {len(abnormal)} steps not converged")
+                              label=f"{label}: {len(abnormal)} steps with a fault status")
         ax_a.set_title(f"(a) {name}")
         ax_a.set_ylabel(name)
         ax_b.set_title(f"(b) |{name} - ref|")

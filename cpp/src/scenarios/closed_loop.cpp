@@ -247,7 +247,9 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
       int tail_count = 0;
       for (int k = 0; k <= steps; ++k) {
         const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
-        if (row.t < t0 - 1e-9 || row.t > t1 + 1e-9) continue;
+        // Segment [t0, t1); the last one also holds the end state at t1 = duration.
+        const bool last = s + 1 == starts.size();
+        if (row.t < t0 - 1e-9 || (last ? row.t > t1 + 1e-9 : row.t > t1 - 1e-9)) continue;
         const double e = target(c) - row.x(c);
         if (std::fabs(e) > band) {
           settled_at = kNaN;

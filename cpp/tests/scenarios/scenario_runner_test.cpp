@@ -1,0 +1,146 @@
+// The scenario runner: metric definitions on hand-made trajectories, the frozen-loop analysis
+// against a brute-force evaluation, the CSV layout, and bit-identical deterministic runs.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <complex>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "closed_loop.hpp"
+
+namespace {
+
+using namespace pinnpid::scenarios;
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  return buffer.str();
+}
+
+Eigen::VectorXd vec2(double a, double b) {
+  Eigen::VectorXd v(2);
+  v << a, b;
+  return v;
+}
+
+TEST(ScenarioMetrics, SettlingOvershootAndIntegralsOfAKnownTrajectory) {
+  Scenario sc = find_scenario("msd-servo");
+  sc.duration = 4.0;
+  sc.reference = {{0.0, vec2(0.0, 0.0)}, {2.0, vec2(1.0, 0.0)}};
+  sc.x0 = vec2(-1.0, 0.0);
+  // x(t): -1 until 0.4 s, then 0 (settled in segment 0 at 0.4 s); in segment 1 it overshoots to
+  // 1.2 at 2.2 s and settles at 1.0 from 2.6 s.
+  std::vector<TrajectoryRow> rows;
+  for (int k = 0; k <= 20; ++k) {
+    TrajectoryRow row;
+    row.t = 0.2 * k;
+    double x = row.t < 0.4 - 1e-9 ? -1.0 : 0.0;
+    if (row.t >= 2.0 - 1e-9) x = std::fabs(row.t - 2.2) < 1e-9 ? 1.2 : (row.t < 2.6 - 1e-9 ? 0.9 : 1.0);
+    row.x = vec2(x, 0.0);
+    row.reference = sc.reference_at(row.t);
+    row.status = "converged";
+    rows.push_back(row);
+  }
+  const RunMetrics m = compute_metrics(sc, rows);
+  ASSERT_EQ(m.coordinates.size(), 1u);
+  const CoordinateMetrics& c = m.coordinates[0];
+  ASSERT_EQ(c.settling_time.size(), 2u);
+  EXPECT_NEAR(c.settling_time[0], 0.4, 1e-12);
+  EXPECT_NEAR(c.settling_time[1], 0.6, 1e-12);
+  EXPECT_NEAR(c.overshoot[1], 0.2, 1e-12);
+  EXPECT_NEAR(c.overshoot[0], 0.0, 1e-12);  // x never passes 0 from below
+  // IAE over the 20 steps (not the end row): |e| = 1 at t = 0 and 0.2, then 0.1, 0.2, 0.1 at
+  // t = 2.0, 2.2, 2.4.
+  EXPECT_NEAR(c.iae, 0.2 * (1 + 1 + 0.1 + 0.2 + 0.1), 1e-12);
+  EXPECT_NEAR(c.ise, 0.2 * (1 + 1 + 0.01 + 0.04 + 0.01), 1e-12);
+  EXPECT_NEAR(c.max_error_after_2s[1], 0.0, 1e-12);
+  EXPECT_NEAR(m.status_share.at("converged"), 1.0, 1e-12);
+}
+
+TEST(FrozenLoopAnalysis, MatchesBruteForceAndRouthHurwitz) {
+  const double M = 1.0, D = 0.5, K = 1.0;
+  for (const auto& g : {std::array<double, 3>{1.2, 1.0, 1.2}, std::array<double, 3>{0.5, 2.0, 0.1},
+                        std::array<double, 3>{3.0, 0.0, 1.0}, std::array<double, 3>{1.0, -0.1, 1.0}}) {
+    const FrozenLoop f = analyse_frozen_loop(g[0], g[1], g[2], M, D, K);
+    // Brute force on a finer grid.
+    double distance = 1e300;
+    for (int i = 0; i < 200000; ++i) {
+      const double w = std::pow(10.0, -3.0 + 6.0 * i / 199999.0);
+      const std::complex<double> s(0.0, w);
+      const std::complex<double> l = (g[0] + g[1] / s + g[2] * s) / (M * s * s + D * s + K);
+      distance = std::min(distance, std::abs(1.0 + l));
+    }
+    const bool stable = g[1] > 0 ? (D + g[2]) * (K + g[0]) > M * g[1] : g[1] == 0.0;
+    EXPECT_NEAR(std::fabs(f.stability_margin), distance, 1e-4 * distance + 1e-9);
+    EXPECT_EQ(f.stability_margin > 0, stable) << g[0] << " " << g[1] << " " << g[2];
+  }
+  // The paper's fixed MSD gains: |L| = 1 where the crossover says.
+  const FrozenLoop fixed = analyse_frozen_loop(1.2, 1.0, 1.2, M, D, K);
+  const std::complex<double> s(0.0, fixed.crossover_rad_s);
+  EXPECT_NEAR(std::abs((1.2 + 1.0 / s + 1.2 * s) / (s * s + 0.5 * s + 1.0)), 1.0, 1e-9);
+}
+
+TEST(ScenarioRunner, CsvHasTheDocumentedColumnsAndOneRowPerStep) {
+  RunOptions options;
+  options.controller = "adaptive";
+  options.deterministic = true;
+  options.max_iterations = 3;
+  const RunResult result = run_scenario(find_scenario("manipulator-servo"), options);
+  const std::string dir = std::string(PINNPID_BINARY_DIR) + "/scenario_test";
+  std::filesystem::create_directories(dir);
+  write_trajectory_csv(result, dir + "/trajectory.csv");
+  const std::string csv = read_file(dir + "/trajectory.csv");
+  const std::string header = csv.substr(0, csv.find('\n'));
+  EXPECT_EQ(header,
+            "t,x0,x1,x2,x3,ref0,ref1,ref2,ref3,u0,u1,gain0,gain1,gain2,gain3,gain4,gain5,cost,iterations,compute_us,status");
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 1 + 200 + 1);
+  EXPECT_EQ(result.rows.size(), 201u);
+  EXPECT_NEAR(result.rows.back().t, 40.0, 1e-9);
+  for (std::size_t k = 0; k + 1 < result.rows.size(); ++k) {
+    ASSERT_TRUE(result.rows[k].input.allFinite());
+    EXPECT_EQ(result.rows[k].iterations, 3);
+    EXPECT_EQ(result.rows[k].compute_us, 0.0);
+  }
+  const std::string json = metrics_json(result);
+  EXPECT_NE(json.find("\"scenario\": \"manipulator-servo\""), std::string::npos);
+  EXPECT_NE(json.find("\"settling_time_s\""), std::string::npos);
+}
+
+TEST(ScenarioRunner, DeterministicRunsAreBitIdentical) {
+  RunOptions options;
+  options.controller = "adaptive";
+  options.deterministic = true;
+  options.max_iterations = 5;
+  options.seed = 7;  // msd-servo has sensor noise
+  const std::string dir = std::string(PINNPID_BINARY_DIR) + "/scenario_test";
+  std::filesystem::create_directories(dir);
+  for (int run = 0; run < 2; ++run) {
+    const RunResult result = run_scenario(find_scenario("msd-servo"), options);
+    write_trajectory_csv(result, dir + "/determinism_" + std::to_string(run) + ".csv");
+  }
+  const std::string first = read_file(dir + "/determinism_0.csv");
+  EXPECT_GT(first.size(), 10000u);
+  EXPECT_EQ(first, read_file(dir + "/determinism_1.csv"));
+  options.seed = 8;
+  write_trajectory_csv(run_scenario(find_scenario("msd-servo"), options), dir + "/determinism_2.csv");
+  EXPECT_NE(first, read_file(dir + "/determinism_2.csv"));  // the seed reaches the noise
+}
+
+TEST(ScenarioRunner, UnknownNamesAreRejectedWithTheKnownOnes) {
+  try {
+    find_scenario("msd");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("msd-servo-stable"), std::string::npos);
+  }
+  RunOptions options;
+  options.controller = "lqr";
+  EXPECT_THROW(run_scenario(find_scenario("msd-servo"), options), std::invalid_argument);
+}
+
+}  // namespace
