@@ -11,12 +11,13 @@ manipulator-servo and msd-servo (`OUT/budget_sweep_<scenario>.{json,png}`), and 
 manipulator-servo and msd-servo without the sweep.
 
 Controllers (labels):
-    fixed            the paper's fixed-gain PID (the same PID law, gains never adapted)
-    adaptive-held    AdaptivePid, one gain vector held over the horizon, the paper's mu = 1
-    adaptive         AdaptivePid, per-step gains (the default), mu = 1
-    adaptive-mu0.01  AdaptivePid, per-step gains, mu = 0.01 (lighter gain regulariser)
-    pinn-mpc         problem (P3) on the PINN, Ipopt (NKFB22's method)
-    nominal-mpc      problem (P3) on the plant's own equations, Ipopt (the model-based bound)
+    fixed              the paper's fixed-gain PID (the same PID law, gains never adapted)
+    adaptive-held-mu1  AdaptivePid as the paper states it: one gain vector over the horizon, mu = 1
+    adaptive-mu1       AdaptivePid, per-step gains, the paper's mu = 1
+    adaptive-held      AdaptivePid, one gain vector over the horizon, mu = 0.01
+    adaptive           AdaptivePid with this project's defaults: per-step gains, mu = 0.01
+    pinn-mpc           problem (P3) on the PINN, Ipopt (NKFB22's method)
+    nominal-mpc        problem (P3) on the plant's own equations, Ipopt (the model-based bound)
 All run at the default per-step budget (10 % of dT = 20 ms) on the default models.
 """
 from __future__ import annotations
@@ -32,12 +33,14 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CONTROLLERS: dict[str, list[str]] = {
     "fixed": ["--controller", "fixed"],
+    "adaptive-held-mu1": ["--controller", "adaptive", "--gain-schedule", "held", "--mu", "1"],
+    "adaptive-mu1": ["--controller", "adaptive", "--mu", "1"],
     "adaptive-held": ["--controller", "adaptive", "--gain-schedule", "held"],
     "adaptive": ["--controller", "adaptive"],
-    "adaptive-mu0.01": ["--controller", "adaptive", "--mu", "0.01"],
     "pinn-mpc": ["--controller", "pinn-mpc"],
     "nominal-mpc": ["--controller", "nominal-mpc"],
 }
+PLOTTED = ["fixed", "adaptive-mu1", "adaptive", "pinn-mpc", "nominal-mpc"]
 SCENARIOS = [
     "manipulator-regulation",
     "manipulator-servo",
@@ -112,8 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             results[label] = run_sim(args.sim, ["--scenario", scenario, *flags, "--out", str(out_dir)])
         summary["scenarios"][scenario] = results
         markdown += summary_rows(scenario, results)
-        shown = ["fixed", "adaptive", "adaptive-mu0.01", "pinn-mpc", "nominal-mpc"]
-        plot("plot_scenario.py", [str(args.out / scenario / label) for label in shown]
+        plot("plot_scenario.py", [str(args.out / scenario / label) for label in PLOTTED]
              + ["--out", str(args.out / scenario / "scenario.png"), "--title", scenario])
     if not args.quick:
         for scenario in SWEEP_SCENARIOS:

@@ -86,7 +86,7 @@ class AdaptiveLoop : public LoopController {
     s.gain_schedule = parse_schedule(options.gain_schedule);
     s.derivative_signal = parse_derivative(options.derivative);
     s.quadrature = parse_quadrature(options.quadrature);
-    if (options.regularization >= 0.0) s.regularization_weight = options.regularization;
+    s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
     pid_ = std::make_unique<Controller>(model_->net, s);
     if (fixed) pid_->freeze_gains(true);
   }
@@ -243,7 +243,7 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
       for (int other : sc.controlled) largest = std::max(largest, std::fabs(target(other) - before(other)));
       const double size = target(c) - before(c);
       const double band = 0.02 * (std::fabs(size) > 1e-12 ? std::fabs(size) : largest);
-      double settled_at = kNaN, peak = 0.0, tail_sum = 0.0, after = 0.0;
+      double settled_at = kNaN, peak = 0.0, tail_sum = 0.0, after = 0.0, after5 = 0.0;
       int tail_count = 0;
       for (int k = 0; k <= steps; ++k) {
         const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
@@ -262,12 +262,14 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
           ++tail_count;
         }
         if (row.t >= t0 + 2.0 - 1e-9) after = std::max(after, std::fabs(e));
+        if (row.t >= t0 + 5.0 - 1e-9) after5 = std::max(after5, std::fabs(e));
       }
       cm.step_times.push_back(t0);
       cm.settling_time.push_back(band > 0.0 ? settled_at : kNaN);
       cm.overshoot.push_back(std::fabs(size) > 1e-12 ? peak / std::fabs(size) : kNaN);
       cm.steady_state_error.push_back(tail_count ? tail_sum / tail_count : kNaN);
       cm.max_error_after_2s.push_back(after);
+      cm.max_error_after_5s.push_back(after5);
     }
     m.coordinates.push_back(cm);
   }
@@ -332,7 +334,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
                      {"derivative", options.derivative},
                      {"quadrature", options.quadrature},
                      {"preview", options.preview ? "true" : "false"},
-                     {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : 1.0)}};
+                     {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)}};
 
   Eigen::VectorXd x = options.x0.size() ? options.x0 : sc.x0;
   if (x.size() != sc.state_size()) throw std::invalid_argument("--x0 needs " + std::to_string(sc.state_size()) + " values");

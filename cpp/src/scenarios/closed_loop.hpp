@@ -28,7 +28,7 @@ struct RunOptions {
   std::string derivative = "error-difference";  // error-difference | velocity-error
   std::string quadrature = "trapezoid";        // trapezoid | simpson
   int horizon = -1;                             // < 0: the scenario's
-  double regularization = -1.0;                 // mu of Theta; < 0: the paper's 1
+  double regularization = -1.0;                 // mu of Theta; < 0: the scenario's
   // Whether the controller sees the future reference over its horizon (preview) or only the
   // current one, held (a PID without knowledge of the schedule).
   bool preview = false;
@@ -50,6 +50,7 @@ struct CoordinateMetrics {
   std::vector<double> overshoot;         // per segment, as a fraction of the step size
   std::vector<double> steady_state_error;  // per segment: mean |e| over its last 2 s
   std::vector<double> max_error_after_2s;  // per segment: max |e| from 2 s after its start
+  std::vector<double> max_error_after_5s;  // per segment: max |e| from 5 s after its start
   double iae = 0.0;
   double ise = 0.0;
 };

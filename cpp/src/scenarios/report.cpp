@@ -93,7 +93,8 @@ std::string metrics_json(const RunResult& r) {
     o << (c ? ", " : "") << "{\"index\": " << cm.index << ", \"step_times\": " << json_array(cm.step_times)
       << ", \"settling_time_s\": " << json_array(cm.settling_time) << ", \"overshoot\": " << json_array(cm.overshoot)
       << ", \"steady_state_error\": " << json_array(cm.steady_state_error)
-      << ", \"max_error_after_2s\": " << json_array(cm.max_error_after_2s) << ", \"iae\": " << json_number(cm.iae)
+      << ", \"max_error_after_2s\": " << json_array(cm.max_error_after_2s)
+      << ", \"max_error_after_5s\": " << json_array(cm.max_error_after_5s) << ", \"iae\": " << json_number(cm.iae)
       << ", \"ise\": " << json_number(cm.ise) << "}";
   }
   o << "], \"status_share\": {";

@@ -33,6 +33,9 @@ struct Scenario {
   std::vector<std::string> gain_names;
   int horizon = 20;
   int max_iterations = 16000;
+  // mu of Theta. The paper uses 1; 0.01 measured better in every scenario (README), so it is
+  // this project's default; `pinnpid-sim --mu 1` runs the paper's value.
+  double regularization = 0.01;
   // The paper's fixed-gain PID for this plant.
   Eigen::VectorXd fixed_gains;
   // Sensor noise: measured = x .* (1 + noise * N(0, 1)), per coordinate.

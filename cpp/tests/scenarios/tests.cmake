@@ -7,3 +7,7 @@ set_tests_properties(PinnpidSim.HelpListsEveryScenario PROPERTIES
 add_test(NAME PinnpidSim.RejectsUnknownController COMMAND pinnpid-sim --scenario msd-servo --controller lqr)
 set_tests_properties(PinnpidSim.RejectsUnknownController PROPERTIES
   PASS_REGULAR_EXPRESSION "unknown controller 'lqr'")
+
+# The paper's results with the committed models (deterministic, about a minute in total).
+pinnpid_add_gtest(pinnpid_paper_results_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/paper_results_test.cpp
+                  LIBS pinnpid_scenarios)
