@@ -105,6 +105,7 @@ class AdaptivePid {
   int horizon() const noexcept { return problem_.horizon(); }
 
   // Forget the controller state and return to the initial gains (for example before a new run).
+  // The iteration-time estimates of the budget and freeze_gains() are kept.
   void reset() noexcept {
     has_previous_ = false;
     has_reference_ = false;
@@ -131,6 +132,16 @@ class AdaptivePid {
     adam_step_ = 0;
     result_ = StepResult();
     result_.gains = last_good_gains_;
+  }
+
+  // Setup-time warm-up: one timed step at (measured, reference), then reset(). It touches every
+  // buffer and seeds the iteration-time estimates of the budget (reset() keeps them), so that
+  // the first real step is not the one that learns how long an iteration takes. Call it before
+  // the loop starts (it takes one budget).
+  template <typename Derived>
+  void calibrate(const State& measured, const Eigen::MatrixBase<Derived>& reference) noexcept {
+    step(measured, reference);
+    reset();
   }
 
   // One control step at the measured state `measured` (the state at the start of this

@@ -89,6 +89,9 @@ class AdaptiveLoop : public LoopController {
     s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
     pid_ = std::make_unique<Controller>(model_->net, s);
     if (fixed) pid_->freeze_gains(true);
+    // Warm-up at the initial state, as a deployment would do before closing the loop.
+    const typename Controller::State x0 = options.x0.size() ? options.x0 : sc.x0;
+    pid_->calibrate(x0, sc.reference_window(0.0, s.horizon));
   }
 
   ControllerOutput step(const Eigen::VectorXd& measured, const Eigen::MatrixXd& window) override {

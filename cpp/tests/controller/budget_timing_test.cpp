@@ -34,6 +34,7 @@ Timing run(double budget_us) {
   Controller controller(model.net, settings);
   using State = typename Controller::State;
   State x(Scalar(-2.0), Scalar(1.5), Scalar(0), Scalar(0));
+  controller.calibrate(x, State::Zero());
   std::vector<double> times;
   std::vector<int> iterations;
   int budget_steps = 0;
