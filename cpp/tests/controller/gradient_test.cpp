@@ -60,7 +60,7 @@ std::vector<Case> cases() {
 // Max-norm relative error of `gradient` against central differences of controller.cost().
 template <class Controller, class State, class Reference>
 double gradient_error(Controller& controller, const State& x, const Reference& reference,
-                      std::vector<double> parameters, double rho, double* largest) {
+                      std::vector<double> parameters, double rho, double* largest, double step = 3e-5) {
   const int n = controller.parameter_count();
   std::vector<double> gradient(static_cast<std::size_t>(n));
   controller.cost(x, reference, parameters.data(), gradient.data(), rho);
@@ -68,7 +68,7 @@ double gradient_error(Controller& controller, const State& x, const Reference& r
   for (int a = 0; a < n; ++a) {
     // Fourth-order central differences: the smooth saturation has third derivatives of order
     // 1/s^2, which a second-order stencil would turn into truncation error above 1e-6.
-    const double h = 3e-5 * std::max(1.0, std::fabs(parameters[static_cast<std::size_t>(a)]));
+    const double h = step * std::max(1.0, std::fabs(parameters[static_cast<std::size_t>(a)]));
     const double saved = parameters[static_cast<std::size_t>(a)];
     double f[4];
     const double offsets[4] = {2.0, 1.0, -1.0, -2.0};
@@ -214,6 +214,46 @@ TEST(BarrierGradient, RhoScalesTheBarrierTerm) {
   const double near_edge[3] = {1.0, 1.9, 0.5};  // g = 0.1
   const double expected = without.cost(x, reference, near_edge) - 20.0 * std::log(0.1) / rho;
   EXPECT_NEAR(with.cost(x, reference, near_edge, nullptr, rho), expected, 1e-9 * std::fabs(expected));
+}
+
+}  // namespace
+
+namespace {
+
+// The general m x 3n gain matrix and the velocity-error derivative signal, on the manipulator
+// (24 gains), per-step schedule, smooth saturation active.
+TEST(StructureGradient, FullMatrixAndVelocityErrorMatchCentralDifferences) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  for (auto structure : {pinnpid::GainStructure::kFullMatrix, pinnpid::GainStructure::kPerCoordinate}) {
+    for (auto derivative : {pinnpid::DerivativeSignal::kErrorDifference, pinnpid::DerivativeSignal::kVelocityError}) {
+      if (structure == pinnpid::GainStructure::kFullMatrix && derivative == pinnpid::DerivativeSignal::kVelocityError) {
+        continue;  // the full matrix already holds the velocity-error entries
+      }
+      auto settings = pinnpid_test::manipulator_settings(model);
+      settings.gain_structure = structure;
+      settings.derivative_signal = derivative;
+      settings.deterministic = true;
+      const int p = structure == pinnpid::GainStructure::kFullMatrix ? 24 : 6;
+      settings.gain_lower.setConstant(p, -1.0);
+      settings.gain_upper.setConstant(p, 1.0);
+      pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>> controller(model.net, settings);
+      std::mt19937 rng(5);
+      std::uniform_real_distribution<double> unit(-1.0, 1.0);
+      std::vector<double> parameters(static_cast<std::size_t>(controller.parameter_count()));
+      for (double& v : parameters) v = 0.5 * unit(rng);
+      const Eigen::Vector4d x(-1.0, 0.8, 0.3, -0.2);
+      const Eigen::Vector4d reference(0.2, 0.0, 0.0, 0.0);
+      // The full matrix multiplies e_deri of the velocities (accelerations / dT, tens): the cost
+      // is far more curved in those gains, so the stencil needs a smaller step (the error then
+      // falls as h^4 from 0.85 at h = 1e-3 to 1e-9 at 1e-6, measured).
+      const double step = structure == pinnpid::GainStructure::kFullMatrix ? 1e-6 : 3e-5;
+      double scale = 0.0;
+      const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale, step);
+      std::printf("[ structure %d derivative %d ] %d parameters, relative gradient error %.2e (max |dC/dF| %.3g)\n",
+                  static_cast<int>(structure), static_cast<int>(derivative), controller.parameter_count(), error, scale);
+      EXPECT_LE(error, 1e-6);
+    }
+  }
 }
 
 }  // namespace
