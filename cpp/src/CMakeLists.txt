@@ -10,6 +10,6 @@ if(PINNPID_BUILD_PLANTS AND PINNPID_BUILD_BASELINES)
   add_subdirectory(scenarios)  # the paper's experiments, controllers and MPC baselines
   add_subdirectory(sim_cli)    # pinnpid-sim
 endif()
-if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
-  add_subdirectory(python)   # the pinnpid pybind11 module
+if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS AND PINNPID_BUILD_BASELINES)
+  add_subdirectory(python)   # the pinnpid pybind11 module (its run_scenario needs the scenarios)
 endif()

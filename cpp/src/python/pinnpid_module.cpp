@@ -13,6 +13,7 @@
 #include <utility>
 #include <vector>
 
+#include "controller_bindings.hpp"
 #include "pinnpid/dynamic_mlp.hpp"
 #include "pinnpid/plants/mass_spring_damper.hpp"
 #include "pinnpid/plants/two_link_manipulator.hpp"
@@ -347,4 +348,6 @@ PYBIND11_MODULE(pinnpid, mod) {
                            });
           },
           py::arg("z"), "d phi / d z: (out, in) for one sample, (batch, out, in) for a batch.");
+
+  bind_controller(mod);
 }

@@ -1,0 +1,333 @@
+// Python bindings of the controller (pinnpid.AdaptivePid) and of the scenario runner
+// (pinnpid.run_scenario), so that a notebook can drive everything without the CLI. The model
+// file's plant picks the compiled network (manipulator 7-64x4-4, MSD 4-32x3-2); settings are a
+// dict whose keys are AdaptivePidSettings' fields (enums by lower-case name).
+#include "controller_bindings.hpp"
+
+#include <pybind11/numpy.h>
+#include <pybind11/stl.h>
+
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "closed_loop.hpp"
+#include "pinnpid/adaptive_pid.hpp"
+#include "pinnpid/mlp.hpp"
+#include "pinnpid/pinn_model.hpp"
+#include "scenario.hpp"
+
+namespace py = pybind11;
+
+namespace {
+
+using Vector = Eigen::VectorXd;
+
+Vector vector_from(const py::handle& value, Eigen::Index size, const std::string& key) {
+  const auto a = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(value);
+  if (a.ndim() != 1 || (size >= 0 && a.shape(0) != size)) {
+    throw py::value_error("settings['" + key + "']: expected a 1-D array of length " + std::to_string(size));
+  }
+  return Eigen::Map<const Vector>(a.data(), a.shape(0));
+}
+
+template <class Enum>
+Enum enum_from(const py::handle& value, const std::string& key, std::initializer_list<std::pair<const char*, Enum>> names) {
+  const std::string name = py::cast<std::string>(value);
+  std::string known;
+  for (const auto& [text, e] : names) {
+    if (name == text) return e;
+    known += (known.empty() ? "" : ", ") + std::string(text);
+  }
+  throw py::value_error("settings['" + key + "']: unknown value '" + name + "' (" + known + ")");
+}
+
+// Type-erased controller: one implementation per (network, constraint).
+class ControllerHandle {
+ public:
+  virtual ~ControllerHandle() = default;
+  virtual py::dict step(const Vector& x, const Eigen::MatrixXd& reference) = 0;
+  virtual std::pair<double, Vector> cost(const Vector& x, const Eigen::MatrixXd& reference, const Vector& parameters,
+                                         double rho) = 0;
+  virtual Vector parameters() const = 0;
+  virtual int parameter_count() const = 0;
+  virtual int gain_count() const = 0;
+  virtual int horizon() const = 0;
+  virtual Vector integral_error() const = 0;
+  virtual void reset() = 0;
+  virtual void calibrate(const Vector& x, const Eigen::MatrixXd& reference) = 0;
+  virtual void freeze_gains(bool frozen) = 0;
+  virtual int state_size() const = 0;
+};
+
+template <class Net, class Constraint>
+class ControllerImpl final : public ControllerHandle {
+ public:
+  using Controller = pinnpid::AdaptivePid<Net, 20, Constraint>;
+  using Settings = typename Controller::Settings;
+  static constexpr int N = Controller::kStateSize;
+  static constexpr int M = Controller::kInputSize;
+
+  ControllerImpl(const pinnpid::MlpWeights& weights, const py::dict& options)
+      : model_(std::make_unique<pinnpid::PinnModel<Net>>(pinnpid::PinnModel<Net>::from_weights(weights))) {
+    Settings s = model_->default_settings();
+    for (const auto& [key_handle, value] : options) {
+      const std::string key = py::cast<std::string>(key_handle);
+      apply(s, key, value);
+    }
+    controller_ = std::make_unique<Controller>(model_->net, s);
+  }
+
+  py::dict step(const Vector& x, const Eigen::MatrixXd& reference) override {
+    check(x, reference);
+    const typename Controller::State state = x;
+    const auto& r = controller_->step(state, reference);
+    py::dict out;
+    out["input"] = Vector(r.input);
+    out["gains"] = Vector(r.gains);
+    const int h = r.horizon;
+    out["predicted_states"] = Eigen::MatrixXd(r.predicted_states.leftCols(h + 1).transpose());
+    out["predicted_inputs"] = Eigen::MatrixXd(r.predicted_inputs.leftCols(h).transpose());
+    out["horizon"] = h;
+    out["cost"] = static_cast<double>(r.cost);
+    out["iterations"] = r.iterations;
+    out["compute_us"] = r.compute_us;
+    out["status"] = pinnpid::to_string(r.status);
+    out["termination"] = pinnpid::to_string(r.termination);
+    py::list faults;
+    for (int s = 0; s < pinnpid::kStepStatusCount; ++s) {
+      if (r.faults & (1u << s)) faults.append(pinnpid::to_string(static_cast<pinnpid::StepStatus>(s)));
+    }
+    out["faults"] = faults;
+    return out;
+  }
+
+  std::pair<double, Vector> cost(const Vector& x, const Eigen::MatrixXd& reference, const Vector& parameters,
+                                 double rho) override {
+    check(x, reference);
+    if (parameters.size() != controller_->parameter_count()) {
+      throw py::value_error("parameters: expected " + std::to_string(controller_->parameter_count()) + " values, got " +
+                            std::to_string(parameters.size()));
+    }
+    Vector gradient(parameters.size());
+    const typename Controller::State state = x;
+    const double c = controller_->cost(state, reference, parameters.data(), gradient.data(), rho);
+    return {c, gradient};
+  }
+  Vector parameters() const override { return controller_->parameters(); }
+  int parameter_count() const override { return controller_->parameter_count(); }
+  int gain_count() const override { return controller_->gain_count(); }
+  int horizon() const override { return controller_->horizon(); }
+  Vector integral_error() const override { return controller_->integral_error(); }
+  void reset() override { controller_->reset(); }
+  void calibrate(const Vector& x, const Eigen::MatrixXd& reference) override {
+    check(x, reference);
+    const typename Controller::State state = x;
+    controller_->calibrate(state, reference);
+  }
+  void freeze_gains(bool frozen) override { controller_->freeze_gains(frozen); }
+  int state_size() const override { return N; }
+
+ private:
+  static void check(const Vector& x, const Eigen::MatrixXd& reference) {
+    if (x.size() != N) throw py::value_error("x: expected length " + std::to_string(N));
+    if (reference.rows() != N || reference.cols() < 1) {
+      throw py::value_error("reference: expected shape (" + std::to_string(N) + ",) or (" + std::to_string(N) + ", k)");
+    }
+  }
+
+  static void apply(Settings& s, const std::string& key, const py::handle& v) {
+    using namespace pinnpid;
+    const auto real = [&] { return py::cast<double>(v); };
+    if (key == "horizon") s.horizon = py::cast<int>(v);
+    else if (key == "dt") s.dt = real();
+    else if (key == "state_weight") s.state_weight = vector_from(v, N, key);
+    else if (key == "input_weight") s.input_weight = vector_from(v, M, key);
+    else if (key == "terminal_weight") s.terminal_weight = vector_from(v, N, key);
+    else if (key == "regularization_weight") s.regularization_weight = real();
+    else if (key == "reference_init") s.reference_init = vector_from(v, N, key);
+    else if (key == "gain_structure") {
+      s.gain_structure = enum_from<GainStructure>(v, key, {{"per_coordinate", GainStructure::kPerCoordinate},
+                                                           {"full_matrix", GainStructure::kFullMatrix}});
+    } else if (key == "derivative_signal") {
+      s.derivative_signal = enum_from<DerivativeSignal>(v, key, {{"error_difference", DerivativeSignal::kErrorDifference},
+                                                                 {"velocity_error", DerivativeSignal::kVelocityError}});
+    } else if (key == "gain_schedule") {
+      s.gain_schedule = enum_from<GainSchedule>(v, key, {{"held", GainSchedule::kHeld},
+                                                         {"per_step", GainSchedule::kPerStep},
+                                                         {"one_step_ahead", GainSchedule::kOneStepAhead}});
+    } else if (key == "quadrature") {
+      s.quadrature = enum_from<Quadrature>(v, key, {{"trapezoid", Quadrature::kTrapezoid}, {"simpson", Quadrature::kSimpson}});
+    } else if (key == "saturation") {
+      s.saturation = enum_from<InputSaturation>(v, key, {{"hard", InputSaturation::kHard}, {"smooth", InputSaturation::kSmooth}});
+    } else if (key == "saturation_width") s.saturation_width = real();
+    else if (key == "input_lower") s.input_box.lower = vector_from(v, M, key);
+    else if (key == "input_upper") s.input_box.upper = vector_from(v, M, key);
+    else if (key == "gain_lower") s.gain_lower = vector_from(v, -1, key);
+    else if (key == "gain_upper") s.gain_upper = vector_from(v, -1, key);
+    else if (key == "initial_gains") s.initial_gains = vector_from(v, -1, key);
+    else if (key == "initial_input") s.initial_input = vector_from(v, M, key);
+    else if (key == "state_lower") s.state_domain.lower = vector_from(v, N, key);
+    else if (key == "state_upper") s.state_domain.upper = vector_from(v, N, key);
+    else if (key == "domain_margin") s.domain_margin = real();
+    else if (key == "anti_windup") s.anti_windup = py::cast<bool>(v);
+    else if (key == "integral_limit") s.integral_limit = real();
+    else if (key == "adam_learning_rate") s.adam.learning_rate = real();
+    else if (key == "adam_beta1") s.adam.beta1 = real();
+    else if (key == "adam_beta2") s.adam.beta2 = real();
+    else if (key == "adam_epsilon") s.adam.epsilon = real();
+    else if (key == "adam_reset_moments") s.adam.reset_moments_each_step = py::cast<bool>(v);
+    else if (key == "barrier_rho_start") s.barrier.rho_start = real();
+    else if (key == "barrier_rho_end") s.barrier.rho_end = real();
+    else if (key == "barrier_iterations") s.barrier.iterations = py::cast<int>(v);
+    else if (key == "max_iterations") s.max_iterations = py::cast<int>(v);
+    else if (key == "gain_tolerance") s.gain_tolerance = real();
+    else if (key == "budget_us") s.budget_us = real();
+    else if (key == "budget_margin") s.budget_margin = real();
+    else if (key == "deterministic") s.deterministic = py::cast<bool>(v);
+    else throw py::value_error("settings: unknown key '" + key + "'");
+  }
+
+  std::unique_ptr<pinnpid::PinnModel<Net>> model_;  // outlives controller_, which points into it
+  std::unique_ptr<Controller> controller_;
+};
+
+std::unique_ptr<ControllerHandle> make_handle(const std::string& path, const py::dict& settings,
+                                              const std::string& constraint) {
+  const pinnpid::MlpWeights weights = pinnpid::read_weight_file(path);
+  const bool rh = constraint == "msd_routh_hurwitz";
+  if (!constraint.empty() && !rh) throw py::value_error("constraint: unknown '" + constraint + "' (msd_routh_hurwitz)");
+  if (weights.plant == "manipulator") {
+    if (rh) throw py::value_error("constraint 'msd_routh_hurwitz' needs an MSD model");
+    return std::make_unique<ControllerImpl<pinnpid::Mlp<double, 7, 64, 4, 4>, pinnpid::NoGainConstraint>>(weights, settings);
+  }
+  if (weights.plant == "msd") {
+    using Net = pinnpid::Mlp<double, 4, 32, 3, 2>;
+    if (rh) return std::make_unique<ControllerImpl<Net, pinnpid::MsdRouthHurwitz>>(weights, settings);
+    return std::make_unique<ControllerImpl<Net, pinnpid::NoGainConstraint>>(weights, settings);
+  }
+  throw py::value_error("no compiled controller for plant '" + weights.plant + "' (manipulator 7-64x4-4, msd 4-32x3-2)");
+}
+
+// (n,) -> one column; (n, k) -> k columns.
+Eigen::MatrixXd reference_columns(const py::array_t<double, py::array::c_style | py::array::forcecast>& a) {
+  if (a.ndim() == 1) return Eigen::Map<const Vector>(a.data(), a.shape(0));
+  if (a.ndim() == 2) {
+    using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    return Eigen::Map<const RowMatrix>(a.data(), a.shape(0), a.shape(1));
+  }
+  throw py::value_error("reference: expected a 1-D or 2-D array");
+}
+
+py::dict run_scenario_binding(const std::string& name, const std::string& controller, const py::kwargs& overrides) {
+  using namespace pinnpid::scenarios;
+  RunOptions options;
+  options.controller = controller;
+  for (const auto& [key_handle, value] : overrides) {
+    const std::string key = py::cast<std::string>(key_handle);
+    if (key == "model") options.model_path = py::cast<std::string>(value);
+    else if (key == "x0") options.x0 = vector_from(value, -1, key);
+    else if (key == "budget_us") options.budget_us = py::cast<double>(value);
+    else if (key == "max_iterations") options.max_iterations = py::cast<int>(value);
+    else if (key == "noise") options.noise = py::cast<double>(value);
+    else if (key == "seed") options.seed = py::cast<std::uint64_t>(value);
+    else if (key == "deterministic") options.deterministic = py::cast<bool>(value);
+    else if (key == "gain_schedule") options.gain_schedule = py::cast<std::string>(value);
+    else if (key == "derivative") options.derivative = py::cast<std::string>(value);
+    else if (key == "quadrature") options.quadrature = py::cast<std::string>(value);
+    else if (key == "horizon") options.horizon = py::cast<int>(value);
+    else if (key == "preview") options.preview = py::cast<bool>(value);
+    else if (key == "mu") options.regularization = py::cast<double>(value);
+    else throw py::value_error("run_scenario: unknown option '" + key + "'");
+  }
+  RunResult result;
+  {
+    py::gil_scoped_release release;
+    result = run_scenario(find_scenario(name), options);
+  }
+  const auto rows = static_cast<Eigen::Index>(result.rows.size());
+  const auto n = result.rows.front().x.size();
+  const auto m = result.rows.front().input.size();
+  const auto p = static_cast<Eigen::Index>(result.gain_names.size());
+  Vector t(rows), cost(rows), compute(rows);
+  Eigen::MatrixXd x(rows, n), reference(rows, n), input(rows, m), gains(rows, p);
+  std::vector<int> iterations;
+  std::vector<std::string> status;
+  for (Eigen::Index k = 0; k < rows; ++k) {
+    const TrajectoryRow& row = result.rows[static_cast<std::size_t>(k)];
+    t(k) = row.t;
+    x.row(k) = row.x.transpose();
+    reference.row(k) = row.reference.transpose();
+    input.row(k) = row.input.transpose();
+    for (Eigen::Index i = 0; i < p; ++i) gains(k, i) = i < row.gains.size() ? row.gains(i) : std::nan("");
+    cost(k) = row.cost;
+    compute(k) = row.compute_us;
+    iterations.push_back(row.iterations);
+    status.push_back(row.status);
+  }
+  py::dict out;
+  out["t"] = t;
+  out["x"] = x;
+  out["reference"] = reference;
+  out["input"] = input;
+  out["gains"] = gains;
+  out["gain_names"] = result.gain_names;
+  out["cost"] = cost;
+  out["iterations"] = iterations;
+  out["compute_us"] = compute;
+  out["status"] = status;
+  out["metrics"] = py::module_::import("json").attr("loads")(metrics_json(result));
+  return out;
+}
+
+}  // namespace
+
+void bind_controller(py::module_& mod) {
+  py::class_<ControllerHandle>(mod, "AdaptivePid",
+                               "The C++ AdaptivePid controller on a committed PINN (double precision).")
+      .def(py::init([](const std::string& path, const py::dict& settings, const py::object& constraint) {
+             return make_handle(path, settings, constraint.is_none() ? std::string() : py::cast<std::string>(constraint));
+           }),
+           py::arg("model_path"), py::arg("settings") = py::dict(), py::arg("constraint") = py::none(),
+           "settings: AdaptivePidSettings fields by name (gain_lower and gain_upper are required); "
+           "constraint: None or 'msd_routh_hurwitz'.")
+      .def(
+          "step",
+          [](ControllerHandle& c, const Vector& x, const py::array_t<double, py::array::c_style | py::array::forcecast>& ref) {
+            return c.step(x, reference_columns(ref));
+          },
+          py::arg("x"), py::arg("reference"), "One control step; returns a dict of the StepResult fields.")
+      .def(
+          "cost",
+          [](ControllerHandle& c, const Vector& x, const py::array_t<double, py::array::c_style | py::array::forcecast>& ref,
+             const Vector& parameters, double rho) { return c.cost(x, reference_columns(ref), parameters, rho); },
+          py::arg("x"), py::arg("reference"), py::arg("parameters"), py::arg("rho") = 1.0,
+          "(cost, gradient) of the horizon problem at `parameters` for the controller's current state.")
+      .def_property_readonly("parameters", &ControllerHandle::parameters)
+      .def_property_readonly("parameter_count", &ControllerHandle::parameter_count)
+      .def_property_readonly("gain_count", &ControllerHandle::gain_count)
+      .def_property_readonly("horizon", &ControllerHandle::horizon)
+      .def_property_readonly("integral_error", &ControllerHandle::integral_error)
+      .def("reset", &ControllerHandle::reset)
+      .def(
+          "calibrate",
+          [](ControllerHandle& c, const Vector& x, const py::array_t<double, py::array::c_style | py::array::forcecast>& ref) {
+            c.calibrate(x, reference_columns(ref));
+          },
+          py::arg("x"), py::arg("reference"))
+      .def("freeze_gains", &ControllerHandle::freeze_gains, py::arg("frozen"));
+
+  mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
+          "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
+          "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
+          "derivative, quadrature, horizon, preview, mu.");
+  mod.def(
+      "scenario_names",
+      [] {
+        std::vector<std::string> names;
+        for (const auto& s : pinnpid::scenarios::all_scenarios()) names.push_back(s.name);
+        return names;
+      },
+      "Names of the scenarios run_scenario knows.");
+}

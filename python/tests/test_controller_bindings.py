@@ -1,0 +1,73 @@
+"""pinnpid.AdaptivePid and pinnpid.run_scenario: the controller and the scenario runner from Python."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pinnpid
+from conftest import SOURCE_DIR
+
+MANIPULATOR = str(SOURCE_DIR / "models" / "manipulator.pinn")
+MSD = str(SOURCE_DIR / "models" / "msd.pinn")
+PAPER_MANIPULATOR = {
+    "state_weight": [100.0, 100.0, 0.01, 0.01],
+    "input_lower": [-0.48, -0.48],
+    "input_upper": [0.48, 0.48],
+    "gain_lower": [0, 0, -3, -3, 0, 0],
+    "gain_upper": [3, 3, 3, 3, 3, 3],
+}
+
+
+def test_step_returns_the_step_result_fields() -> None:
+    ctl = pinnpid.AdaptivePid(MANIPULATOR, {**PAPER_MANIPULATOR, "deterministic": True, "max_iterations": 3})
+    result = ctl.step(np.array([-2.0, 1.5, 0.0, 0.0]), np.zeros(4))
+    assert result["input"].shape == (2,) and np.all(np.abs(result["input"]) <= 0.48)
+    assert result["gains"].shape == (6,)
+    assert result["predicted_states"].shape == (21, 4)
+    assert result["predicted_inputs"].shape == (20, 2)
+    assert result["iterations"] == 3 and result["status"] == "iteration_limit"
+    assert result["faults"] == ["iteration_limit"] and result["compute_us"] == 0.0
+    assert ctl.parameter_count == 6 * 20 and ctl.parameters.shape == (120,)
+    np.testing.assert_array_equal(result["predicted_states"][0], [-2.0, 1.5, 0.0, 0.0])
+
+
+def test_bad_measurement_reports_its_status_and_holds_the_input() -> None:
+    ctl = pinnpid.AdaptivePid(MANIPULATOR, {**PAPER_MANIPULATOR, "deterministic": True, "max_iterations": 3})
+    first = ctl.step(np.array([-0.5, 0.4, 0.0, 0.0]), np.zeros(4))
+    held = ctl.step(np.array([np.nan, 0.4, 0.0, 0.0]), np.zeros(4))
+    assert held["status"] == "non_finite_measurement"
+    np.testing.assert_array_equal(held["input"], first["input"])
+
+
+def test_settings_errors_name_the_problem() -> None:
+    with pytest.raises(ValueError, match="gain_lower and gain_upper need one entry per gain"):
+        pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0], "gain_upper": [1, 1]})
+    with pytest.raises(ValueError, match="unknown key 'gain_box'"):
+        pinnpid.AdaptivePid(MSD, {"gain_box": [0, 1]})
+    with pytest.raises(ValueError, match="unknown value 'sometimes'"):
+        pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "gain_schedule": "sometimes"})
+    with pytest.raises(ValueError, match="needs an MSD model"):
+        pinnpid.AdaptivePid(MANIPULATOR, PAPER_MANIPULATOR, constraint="msd_routh_hurwitz")
+
+
+def test_cost_gradient_is_the_adjoint_one() -> None:
+    ctl = pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "gain_schedule": "held",
+                                    "state_weight": [1000.0, 1.0]})
+    x, ref = np.array([-0.7, 0.0]), np.array([0.0, 0.0])
+    gains = np.array([1.0, 0.5, 0.8])
+    cost, gradient = ctl.cost(x, ref, gains)
+    h = 1e-6
+    fd = [(ctl.cost(x, ref, gains + h * e)[0] - ctl.cost(x, ref, gains - h * e)[0]) / (2 * h) for e in np.eye(3)]
+    np.testing.assert_allclose(gradient, fd, rtol=1e-6)
+    assert cost > 0
+
+
+def test_run_scenario_returns_arrays_and_metrics() -> None:
+    run = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5)
+    assert run["x"].shape == (301, 2) and run["gains"].shape == (301, 3) and len(run["status"]) == 301
+    assert run["gain_names"] == ["Kp", "Ki", "Kd"]
+    assert run["metrics"]["scenario"] == "msd-servo"
+    assert run["metrics"]["coordinates"][0]["iae"] > 0
+    assert "msd-frozen-disturbance" in pinnpid.scenario_names()
+    with pytest.raises(ValueError, match="unknown option 'budget'"):
+        pinnpid.run_scenario("msd-servo", budget=1)
