@@ -30,3 +30,13 @@ if(PINNPID_RESOLVED_ARCH_FLAGS)
   separate_arguments(_pinnpid_arch_list UNIX_COMMAND "${PINNPID_RESOLVED_ARCH_FLAGS}")
   target_compile_options(pinnpid_project_flags INTERFACE ${_pinnpid_arch_list})
 endif()
+
+# Sanitizers for the project's own binaries (tools/test.sh --sanitize builds build-sanitize/
+# with PINNPID_SANITIZE=address,undefined). Any sanitizer report aborts the test.
+set(PINNPID_SANITIZE "" CACHE STRING "Sanitizers for the project's own targets, e.g. address,undefined")
+if(PINNPID_SANITIZE)
+  target_compile_options(pinnpid_project_flags INTERFACE
+    -fsanitize=${PINNPID_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all -g)
+  target_link_options(pinnpid_project_flags INTERFACE -fsanitize=${PINNPID_SANITIZE})
+  message(STATUS "pinnpid: sanitizers ${PINNPID_SANITIZE}")
+endif()
