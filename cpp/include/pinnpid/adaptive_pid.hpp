@@ -176,6 +176,7 @@ class AdaptivePid {
       return finish(out, start_ns, timed);
     }
     if (!load_reference(measured, reference)) out.faults |= status_bit(StepStatus::kNonFiniteReference);
+    if (!consistent(measured)) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
     prepare_initial_conditions(measured);
 
     if (!in_domain(measured)) {
@@ -201,6 +202,11 @@ class AdaptivePid {
   // paper's frozen-gain disturbance test, and the fixed-gain PID (frozen from the start with
   // initial_gains), use this.
   void freeze_gains(bool frozen) noexcept { frozen_ = frozen; }
+  // Changes the time budget from the next step on (for example when the loop's spare time
+  // shrinks); 0 restores 10 % of dt.
+  void set_budget_us(double budget_us) noexcept { settings_.budget_us = budget_us > 0.0 ? budget_us : 0.0; }
+  // Changes the iteration cap from the next step on (in deterministic mode, the budget).
+  void set_max_iterations(int iterations) noexcept { settings_.max_iterations = iterations > 0 ? iterations : 0; }
   bool gains_frozen() const noexcept { return frozen_; }
 
   // The horizon cost at `parameters` (parameter_count() entries) for the measured state and
@@ -269,6 +275,7 @@ class AdaptivePid {
     if (!(s.budget_us >= 0.0) || !(s.budget_margin >= 0.0)) return "budget_us and budget_margin must be non-negative";
     if (!s.deterministic && !s.clock.valid()) return "a timed controller needs a clock (or deterministic = true)";
     if (!(s.domain_margin >= Scalar(0))) return "domain_margin must be non-negative";
+    if (!(s.innovation_limit >= Scalar(0))) return "innovation_limit must be non-negative";
     if (!(s.integral_limit > Scalar(0))) return "integral_limit must be positive";
     if (Constraint::kActive) {
       if (!(s.barrier.rho_start > 0.0 && s.barrier.rho_end > 0.0) || s.barrier.iterations < 0) {
@@ -345,6 +352,24 @@ class AdaptivePid {
       if (output_previous_(i) < settings_.input_box.lower(i) && push < Scalar(0)) return true;
     }
     return false;
+  }
+
+  // Whether `measured` agrees with the model's prediction from the previous measurement and the
+  // input applied since (checked only right after a normal step: not across a gap).
+  bool consistent(const State& measured) noexcept {
+    if (!has_previous_ || gap_ != 1 || !(settings_.innovation_limit > Scalar(0))) return true;
+    typename Model::Input z;
+    typename Model::Output y;
+    z(0) = settings_.dt;
+    z.template segment<kStateSize>(1) = x_previous_;
+    z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
+    model_->forward(z, y, workspace_);
+    for (int i = 0; i < kStateSize; ++i) {
+      const Scalar width = settings_.state_domain.upper(i) - settings_.state_domain.lower(i);
+      if (!std::isfinite(static_cast<double>(width))) continue;
+      if (!(std::fabs(measured(i) - y(i)) <= settings_.innovation_limit * width)) return false;
+    }
+    return true;
   }
 
   bool in_domain(const State& x) const noexcept {

@@ -133,6 +133,11 @@ struct AdaptivePidSettings {
   Box<Scalar, N> state_domain{StateVector::Constant(-std::numeric_limits<Scalar>::infinity()),
                               StateVector::Constant(std::numeric_limits<Scalar>::infinity())};
   Scalar domain_margin = Scalar(0.05);
+  // Measurement check: a coordinate of the measurement farther than innovation_limit times the
+  // domain's width from the model's one-interval prediction (from the previous measurement
+  // with the applied input) flags kInconsistentMeasurement. 0 disables the check, as does an
+  // infinite domain. The committed models' one-interval errors are < 0.2 % of the widths.
+  Scalar innovation_limit = Scalar(0.02);
 
   // ---- integral state ------------------------------------------------------------------------
   // Conditional integration: an increment of the measured error integral is dropped for a

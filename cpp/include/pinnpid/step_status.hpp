@@ -38,19 +38,23 @@ enum class StepStatus : int {
   // previous reference column (the first column by the last finite reference the controller
   // saw, or by the measured state if it never saw one), then the step runs normally.
   kNonFiniteReference = 4,
+  // The measurement disagrees with the model's prediction from the previous measurement and
+  // the applied input by more than innovation_limit (a stuck or spiking sensor, an actuator
+  // that did not deliver, a changed plant, or a model error). The step runs normally.
+  kInconsistentMeasurement = 5,
   // The step ran normally, but the predicted trajectory at the returned gains leaves the
   // model's training box (widened by domain_margin): the prediction is extrapolated. The
   // optimised input is applied.
-  kPredictionOutOfDomain = 5,
+  kPredictionOutOfDomain = 6,
   // Normal steps, named after their Termination.
-  kConverged = 6,
-  kIterationLimit = 7,
-  kBudgetExhausted = 8,
+  kConverged = 7,
+  kIterationLimit = 8,
+  kBudgetExhausted = 9,
   // The gains are frozen (AdaptivePid::freeze_gains): the PID law with the held gains.
-  kGainsFrozen = 9,
+  kGainsFrozen = 10,
 };
 
-inline constexpr int kStepStatusCount = 10;
+inline constexpr int kStepStatusCount = 11;
 
 constexpr std::uint32_t status_bit(StepStatus status) noexcept {
   return std::uint32_t{1} << static_cast<int>(status);
@@ -92,6 +96,8 @@ constexpr const char* to_string(StepStatus status) noexcept {
       return "non_finite_input_rejected";
     case StepStatus::kNonFiniteReference:
       return "non_finite_reference";
+    case StepStatus::kInconsistentMeasurement:
+      return "inconsistent_measurement";
     case StepStatus::kPredictionOutOfDomain:
       return "prediction_out_of_domain";
     case StepStatus::kConverged:

@@ -43,6 +43,8 @@ class LoopController {
   virtual ~LoopController() = default;
   virtual ControllerOutput step(const Eigen::VectorXd& measured, const Eigen::MatrixXd& window) = 0;
   virtual void freeze() {}
+  virtual void set_budget_us(double) {}
+  virtual void set_max_iterations(int) {}
 };
 
 GainSchedule parse_schedule(const std::string& name) {
@@ -107,6 +109,8 @@ class AdaptiveLoop : public LoopController {
     return out;
   }
   void freeze() override { pid_->freeze_gains(true); }
+  void set_budget_us(double budget_us) override { pid_->set_budget_us(budget_us); }
+  void set_max_iterations(int iterations) override { pid_->set_max_iterations(iterations); }
 
  private:
   std::unique_ptr<PinnModel<Net>> model_;
@@ -183,6 +187,48 @@ double percentile(std::vector<double> values, double q) {
   if (values.empty()) return kNaN;
   std::sort(values.begin(), values.end());
   return values[static_cast<std::size_t>(q * static_cast<double>(values.size() - 1))];
+}
+
+}  // namespace
+
+Fault parse_fault(const std::string& text) {
+  const auto at = text.find('@');
+  const auto plus = text.find('+', at == std::string::npos ? 0 : at);
+  if (at == std::string::npos || plus == std::string::npos) {
+    throw std::invalid_argument("fault '" + text + "': expected KIND@START+STEPS, e.g. dropout@10+3");
+  }
+  Fault f;
+  f.kind = text.substr(0, at);
+  static const char* kinds[] = {"dropout", "stuck", "spikes", "actuator-half", "payload", "budget-cut"};
+  bool known = false;
+  for (const char* k : kinds) known = known || f.kind == k;
+  if (!known) {
+    throw std::invalid_argument("fault '" + text + "': unknown kind '" + f.kind +
+                                "' (dropout, stuck, spikes, actuator-half, payload, budget-cut)");
+  }
+  try {
+    f.start = std::stod(text.substr(at + 1, plus - at - 1));
+    f.steps = std::stoi(text.substr(plus + 1));
+  } catch (const std::exception&) {
+    throw std::invalid_argument("fault '" + text + "': START and STEPS must be numbers");
+  }
+  if (f.steps < 1 || f.start < 0.0) throw std::invalid_argument("fault '" + text + "': need START >= 0 and STEPS >= 1");
+  return f;
+}
+
+namespace {
+
+bool active(const Fault& f, double t, double dt) {
+  if (f.kind == "payload") return t >= f.start - 1e-9;
+  return t >= f.start - 1e-9 && t < f.start + f.steps * dt - 1e-9;
+}
+
+// Recovery: the controlled coordinates back within this distance of the fault-free run.
+constexpr double kFaultRecoveryBand = 0.02;
+
+bool is_normal_status(const std::string& status) {
+  return status == "converged" || status == "iteration_limit" || status == "budget_exhausted" ||
+         status == "gains_frozen" || status == "acceptable" || status == "-";
 }
 
 }  // namespace
@@ -307,6 +353,59 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
   return m;
 }
 
+std::vector<FaultMetrics> compute_fault_metrics(const Scenario& sc, const std::vector<TrajectoryRow>& rows,
+                                                const std::vector<TrajectoryRow>& nominal, const std::vector<Fault>& faults) {
+  std::vector<FaultMetrics> out;
+  const int steps = static_cast<int>(rows.size()) - 1;
+  // Excess tracking error of the controlled coordinates over the same run without faults.
+  const auto excess = [&](int k) {
+    double d = 0.0;
+    for (int c : sc.controlled) {
+      const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
+      const TrajectoryRow& base = nominal[static_cast<std::size_t>(k)];
+      d = std::max(d, std::fabs(row.reference(c) - row.x(c)) - std::fabs(base.reference(c) - base.x(c)));
+    }
+    return d;
+  };
+  for (const Fault& f : faults) {
+    FaultMetrics fm;
+    fm.fault = f;
+    fm.end = f.kind == "payload" ? sc.duration : f.start + f.steps * sc.dt;
+    fm.band = kFaultRecoveryBand;
+    for (int k = 0; k < steps; ++k) {
+      const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
+      const Eigen::VectorXd& u = row.input;
+      fm.inputs_admissible = fm.inputs_admissible && u.allFinite() && (u.array() >= sc.input_lower.array()).all() &&
+                             (u.array() <= sc.input_upper.array()).all();
+      if (!active(f, row.t, sc.dt)) continue;
+      ++fm.statuses[row.status];
+      if (!is_normal_status(row.status)) ++fm.flagged_steps;
+    }
+    // From the fault's end (payload: its start; the change is permanent) until the excess error
+    // stays within the band up to the next reference change (or the end of the run).
+    const double from = f.kind == "payload" ? f.start : fm.end;
+    double until = sc.duration;
+    for (const ReferenceStep& step : sc.reference) {
+      if (step.time > from + 1e-9) until = std::min(until, step.time);
+    }
+    double recovered = kNaN;
+    for (int k = 0; k <= steps; ++k) {
+      const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
+      if (row.t < f.start - 1e-9 || row.t > until + 1e-9) continue;
+      fm.max_error_during = std::max(fm.max_error_during, excess(k));
+      if (row.t < from - 1e-9) continue;
+      if (excess(k) > fm.band) {
+        recovered = kNaN;
+      } else if (std::isnan(recovered)) {
+        recovered = row.t - from;
+      }
+    }
+    fm.recovery_s = recovered;
+    out.push_back(fm);
+  }
+  return out;
+}
+
 RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
   const auto wall_start = std::chrono::steady_clock::now();
   const bool manipulator = sc.plant == PlantKind::kManipulator;
@@ -339,6 +438,37 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
                      {"preview", options.preview ? "true" : "false"},
                      {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)}};
 
+  // The plant after a `payload` fault.
+  std::unique_ptr<ZohSimulator> changed_plant;
+  for (const Fault& f : options.faults) {
+    if (f.kind != "payload") continue;
+    if (manipulator) {
+      TwoLinkManipulatorParams p;
+      p.m11_cos *= 1.2;
+      p.m12_cos *= 1.2;
+      p.coriolis *= 1.2;
+      p.gravity_link2 *= 1.2;
+      changed_plant = std::make_unique<ZohSimulator>(TwoLinkManipulator<double>(p));
+    } else {
+      MassSpringDamperParams p;
+      p.mass *= 1.2;
+      changed_plant = std::make_unique<ZohSimulator>(MassSpringDamper<double>(p));
+    }
+  }
+  const double budget_us = options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt;
+  // Spikes: additive noise of 10 x the scenario's relative level (1 % where it has none) of
+  // the half-width of the plant's state box.
+  Eigen::VectorXd half_width(sc.state_size());
+  for (int i = 0; i < sc.state_size(); ++i) {
+    half_width(i) = manipulator ? 0.5 * (TwoLinkManipulator<double>::state_box().upper(i) -
+                                         TwoLinkManipulator<double>::state_box().lower(i))
+                                : 0.5 * (MassSpringDamper<double>::state_box().upper(i) -
+                                         MassSpringDamper<double>::state_box().lower(i));
+  }
+  const Eigen::VectorXd spike_sigma = 10.0 * (noise > 0.0 ? noise : 0.01) * half_width;
+  Eigen::VectorXd stuck_value;
+  bool budget_cut = false;
+
   Eigen::VectorXd x = options.x0.size() ? options.x0 : sc.x0;
   if (x.size() != sc.state_size()) throw std::invalid_argument("--x0 needs " + std::to_string(sc.state_size()) + " values");
   const int steps = sc.steps();
@@ -349,9 +479,38 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
       controller->freeze();
       frozen = true;
     }
+    bool spike = false;
+    bool dropout = false, stuck = false, half = false, cut = false, payload = false;
+    for (const Fault& f : options.faults) {
+      if (!active(f, t, sc.dt)) continue;
+      dropout = dropout || f.kind == "dropout";
+      stuck = stuck || f.kind == "stuck";
+      half = half || f.kind == "actuator-half";
+      cut = cut || f.kind == "budget-cut";
+      payload = payload || f.kind == "payload";
+      if (f.kind == "spikes") spike = true;
+    }
     Eigen::VectorXd measured = x;
     if (noise > 0.0) {
       for (Eigen::Index i = 0; i < measured.size(); ++i) measured(i) *= 1.0 + noise * normal(rng);
+    }
+    if (spike) {
+      for (Eigen::Index i = 0; i < measured.size(); ++i) measured(i) += spike_sigma(i) * normal(rng);
+    }
+    if (stuck) {
+      if (stuck_value.size() == 0) stuck_value = measured;
+      measured = stuck_value;
+    } else {
+      stuck_value.resize(0);
+    }
+    if (dropout) measured.setConstant(kNaN);
+    if (cut != budget_cut) {
+      // In deterministic mode the iteration cap is the budget.
+      controller->set_budget_us(cut ? 0.1 * budget_us : budget_us);
+      if (options.deterministic && options.max_iterations > 0) {
+        controller->set_max_iterations(cut ? std::max(1, options.max_iterations / 10) : options.max_iterations);
+      }
+      budget_cut = cut;
     }
     const Eigen::MatrixXd window = options.preview ? sc.reference_window(t, horizon)
                                                    : Eigen::MatrixXd(sc.reference_at(t).replicate(1, horizon + 1));
@@ -368,8 +527,13 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
     row.status = out.status;
     result.rows.push_back(row);
     Eigen::VectorXd applied = out.input;
+    if (half) {
+      const Eigen::VectorXd centre = 0.5 * (sc.input_lower + sc.input_upper);
+      const Eigen::VectorXd reach = 0.25 * (sc.input_upper - sc.input_lower);
+      applied = applied.cwiseMax(centre - reach).cwiseMin(centre + reach);
+    }
     if (frozen) applied.array() += sc.disturbance;  // load disturbance on the plant input
-    x = plant.advance(x, applied, sc.dt);
+    x = (payload && changed_plant ? *changed_plant : plant).advance(x, applied, sc.dt);
   }
   TrajectoryRow end;
   end.t = steps * sc.dt;
@@ -382,6 +546,11 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
   end.status = "-";
   result.rows.push_back(end);
   result.metrics = compute_metrics(sc, result.rows);
+  if (!options.faults.empty()) {
+    RunOptions nominal = options;
+    nominal.faults.clear();
+    result.metrics.faults = compute_fault_metrics(sc, result.rows, run_scenario(sc, nominal).rows, options.faults);
+  }
   result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   return result;
 }

@@ -14,6 +14,24 @@
 
 namespace pinnpid::scenarios {
 
+// An injected fault: `kind` from `start` [s] for `steps` control steps.
+//   dropout        the measurement is NaN
+//   stuck          the measurement stays at its value at `start`
+//   spikes         additive sensor noise, sigma 10 x the scenario's relative noise (x 1 % where
+//                  it has none) of the half-width of the plant's state box
+//   actuator-half  the plant receives the input clipped to half the input box
+//   payload        the plant changes at `start` for good: manipulator link-2 payload +20 %
+//                  (its mass terms: m11_cos, m12_cos, coriolis, gravity_link2), MSD mass +20 %
+//   budget-cut     the controller's per-step budget is cut to 10 % (deterministic: its iteration cap)
+struct Fault {
+  std::string kind;
+  double start = 0.0;
+  int steps = 1;
+};
+
+// Parses "KIND@START+STEPS" (e.g. "dropout@10+3"); throws std::invalid_argument.
+Fault parse_fault(const std::string& text);
+
 struct RunOptions {
   std::string controller = "adaptive";  // adaptive | fixed | pinn-mpc | nominal-mpc
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
@@ -32,6 +50,7 @@ struct RunOptions {
   // Whether the controller sees the future reference over its horizon (preview) or only the
   // current one, held (a PID without knowledge of the schedule).
   bool preview = false;
+  std::vector<Fault> faults;
 };
 
 struct TrajectoryRow {
@@ -55,6 +74,21 @@ struct CoordinateMetrics {
   double ise = 0.0;
 };
 
+// A fault against the same run without it (same seed; use deterministic mode, or the timing
+// noise of two runs is measured too): the excess tracking error of the controlled coordinates,
+// |e_fault| - |e_nominal|, at each step.
+struct FaultMetrics {
+  Fault fault;
+  double end = 0.0;                // when the fault stops [s] (payload: the run's end)
+  double max_error_during = 0.0;   // max excess error from the fault's start to the recovery window's end
+  double band = 0.0;               // recovery band on the excess error: 0.02 (rad or m)
+  double recovery_s = 0.0;         // from `end` (payload: its start) until the excess stays within
+                                   // the band up to the next reference change; NaN: never
+  int flagged_steps = 0;           // steps in the fault window whose status is not normal
+  std::map<std::string, int> statuses;  // statuses seen in the fault window
+  bool inputs_admissible = true;   // every input finite and inside the input box
+};
+
 struct RunMetrics {
   std::vector<CoordinateMetrics> coordinates;
   std::map<std::string, double> status_share;
@@ -63,6 +97,7 @@ struct RunMetrics {
   std::vector<double> margin_t, stability_margin, crossover_rad_s;
   double mean_crossover_rad_s = 0.0;
   double min_stability_margin = 0.0;
+  std::vector<FaultMetrics> faults;
 };
 
 struct RunResult {

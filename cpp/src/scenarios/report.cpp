@@ -112,6 +112,24 @@ std::string metrics_json(const RunResult& r) {
       << ", \"stability_margin\": " << json_array(m.stability_margin)
       << ", \"crossover_rad_s\": " << json_array(m.crossover_rad_s) << "}";
   }
+  if (!m.faults.empty()) {
+    o << ", \"faults\": [";
+    for (std::size_t i = 0; i < m.faults.size(); ++i) {
+      const FaultMetrics& f = m.faults[i];
+      o << (i ? ", " : "") << "{\"kind\": " << json_string(f.fault.kind) << ", \"start\": " << json_number(f.fault.start)
+        << ", \"steps\": " << f.fault.steps << ", \"end\": " << json_number(f.end)
+        << ", \"max_error_during\": " << json_number(f.max_error_during) << ", \"band\": " << json_number(f.band)
+        << ", \"recovery_s\": " << json_number(f.recovery_s) << ", \"flagged_steps\": " << f.flagged_steps
+        << ", \"inputs_admissible\": " << (f.inputs_admissible ? "true" : "false") << ", \"statuses\": {";
+      bool first_status = true;
+      for (const auto& [status, count] : f.statuses) {
+        o << (first_status ? "" : ", ") << json_string(status) << ": " << count;
+        first_status = false;
+      }
+      o << "}}";
+    }
+    o << "]";
+  }
   o << ", \"wall_s\": " << json_number(r.wall_s) << "}";
   return o.str();
 }

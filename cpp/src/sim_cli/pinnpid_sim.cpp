@@ -4,7 +4,7 @@
 //               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
-//               [--horizon N] [--mu MU] [--preview] [--out DIR] [--json]
+//               [--horizon N] [--mu MU] [--preview] [--fault KIND@START+STEPS ...] [--out DIR] [--json]
 //
 // --preview shows the controllers the future reference over their horizon; by default they
 // see only the current reference (held over the horizon), as a PID in a plant would.
@@ -30,7 +30,7 @@ void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|pinn-mpc|nominal-mpc [--model FILE]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
-         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--out DIR] [--json]\nscenarios:\n";
+         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--fault KIND@START+STEPS ...]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -74,6 +74,7 @@ int main(int argc, char** argv) {
       else if (flag == "--deterministic") options.deterministic = true;
       else if (flag == "--preview") options.preview = true;
       else if (flag == "--mu") options.regularization = parse_double(flag, value());
+      else if (flag == "--fault") options.faults.push_back(parse_fault(value()));
       else if (flag == "--gain-schedule") options.gain_schedule = value();
       else if (flag == "--derivative") options.derivative = value();
       else if (flag == "--quadrature") options.quadrature = value();

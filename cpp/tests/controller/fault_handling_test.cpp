@@ -274,6 +274,7 @@ TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
   settings.budget_us = 2000.0;
   settings.budget_margin = 0.0;
   settings.clock = pinnpid::ClockSource{&read_simulated, nullptr};
+  settings.innovation_limit = 0.0;  // no measurement-check evaluation: keeps the count below exact
   pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
   for (int k = 0; k < 3; ++k) {
     const auto& result = controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero());
@@ -297,6 +298,7 @@ TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
   settings.budget_us = 2000.0;
   settings.budget_margin = 0.0;
   settings.clock = pinnpid::ClockSource{&read_simulated, nullptr};
+  settings.innovation_limit = 0.0;  // no measurement-check evaluation: keeps the count below exact
   pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
   evaluations = 0;
   spike_at = 700;  // inside the second step
