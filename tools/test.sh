@@ -1,8 +1,28 @@
 #!/usr/bin/env bash
 # Sets up everything (Debian packages, .venv, build/) and runs the whole test suite:
 # every GoogleTest case and the pytest suite, all through ctest.
+#
+#   tools/test.sh [ctest args...]     the suite in build/
+#   tools/test.sh --sanitize [...]    the C++ suite built with AddressSanitizer and
+#                                     UndefinedBehaviorSanitizer in build-sanitize/ (no Python
+#                                     module, no benchmarks; the timing tests are left out,
+#                                     since sanitized code is several times slower)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-"$ROOT/tools/setup.sh"
 JOBS="${PINNPID_JOBS:-$(nproc 2>/dev/null || echo 2)}"
+if [[ "${1:-}" == "--sanitize" ]]; then
+  shift
+  "$ROOT/tools/setup.sh"
+  SAN="$ROOT/build-sanitize"
+  if [[ ! -f "$SAN/build.ninja" ]]; then
+    cmake -S "$ROOT" -B "$SAN" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+      -DPINNPID_SANITIZE=address,undefined -DPINNPID_BUILD_PYTHON=OFF -DPINNPID_BUILD_BENCH=OFF
+  fi
+  cmake --build "$SAN" -j "$JOBS"
+  # halt_on_error: any report fails the test. Leak checking stays on.
+  export ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_stack_use_after_return=1"
+  export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
+  exec ctest --test-dir "$SAN" --output-on-failure -j "$JOBS" -LE timing -E "WeightFileFuzzer|consumer_project" "$@"
+fi
+"$ROOT/tools/setup.sh"
 exec ctest --test-dir "$ROOT/build" --output-on-failure -j "$JOBS" "$@"
