@@ -1,0 +1,15 @@
+# Cross toolchain for 64-bit ARM Linux (industrial ARM boards) with Debian's
+# g++-aarch64-linux-gnu; binaries run on x86 under qemu-aarch64 (Debian qemu-user).
+set(CMAKE_SYSTEM_NAME Linux)
+set(CMAKE_SYSTEM_PROCESSOR aarch64)
+set(CMAKE_C_COMPILER aarch64-linux-gnu-gcc)
+set(CMAKE_CXX_COMPILER aarch64-linux-gnu-g++)
+set(CMAKE_FIND_ROOT_PATH /usr/aarch64-linux-gnu)
+set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
+set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)
+set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE ONLY)
+set(CMAKE_FIND_ROOT_PATH_MODE_PACKAGE ONLY)
+find_program(PINNPID_QEMU_AARCH64 qemu-aarch64)
+if(PINNPID_QEMU_AARCH64)
+  set(CMAKE_CROSSCOMPILING_EMULATOR ${PINNPID_QEMU_AARCH64} -L /usr/aarch64-linux-gnu)
+endif()

@@ -1,0 +1,10 @@
+# Embedded targets: the header-only core cross-compiled for aarch64 and run under qemu,
+# compared with this (x86) build.
+add_executable(pinnpid_core_check ${CMAKE_CURRENT_LIST_DIR}/core_check.cpp)
+target_link_libraries(pinnpid_core_check PRIVATE pinnpid::pinnpid pinnpid_project_flags)
+get_target_property(_pinnpid_eigen_include Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+add_test(NAME Embedded.Aarch64UnderQemuMatchesX86
+         COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DWORK_DIR=${PROJECT_BINARY_DIR}/aarch64
+                 -DHOST_CHECK=$<TARGET_FILE:pinnpid_core_check> -DEIGEN_INCLUDE_DIR=${_pinnpid_eigen_include}
+                 -P ${CMAKE_CURRENT_LIST_DIR}/embedded_check.cmake)
+set_tests_properties(Embedded.Aarch64UnderQemuMatchesX86 PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77)
