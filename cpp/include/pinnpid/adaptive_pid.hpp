@@ -89,6 +89,9 @@ class AdaptivePid {
   AdaptivePid(const Model& model, const Settings& settings, const Constraint& constraint = Constraint())
       : model_(&model), settings_(settings), constraint_(constraint) {
     error_ = check(settings_);
+    if (!error_ && Constraint::kActive && !initial_gains_feasible()) {
+      error_ = "the initial gains (initial_gains, or the centre of the gain box) must satisfy the constraint g(F) > 0";
+    }
 #if PINNPID_HAS_SETUP_API
     if (error_) throw std::invalid_argument(std::string("AdaptivePid settings: ") + error_);
 #endif
@@ -406,7 +409,19 @@ class AdaptivePid {
     }
   }
 
-  // Moves infeasible gains towards the initial gains (feasible by check()) until g > 0.
+  bool initial_gains_feasible() const noexcept {
+    const int p = Problem::gain_count(settings_);
+    std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gains{};
+    for (int a = 0; a < p; ++a) {
+      gains[static_cast<std::size_t>(a)] = settings_.initial_gains.size() == p
+                                               ? settings_.initial_gains(a)
+                                               : Scalar(0.5) * (settings_.gain_lower(a) + settings_.gain_upper(a));
+    }
+    return constraint_.value(gains.data(), p) > Scalar(0);
+  }
+
+  // Moves infeasible gains towards the initial gains (feasible, checked at construction)
+  // until g > 0.
   void make_feasible(Scalar* gains) const noexcept {
     if (!Constraint::kActive || problem_.feasible(gains)) return;
     const int p = gain_count();
@@ -539,6 +554,7 @@ class AdaptivePid {
     bool prediction_finite = std::isfinite(static_cast<double>(c)) && output.allFinite();
     for (int j = 0; j <= problem_.horizon() && prediction_finite; ++j) prediction_finite = problem_.predicted_state(j).allFinite();
     if (!prediction_finite) {
+      out.termination = finite ? out.termination : Termination::kSkipped;
       out.faults |= status_bit(StepStatus::kNonFiniteInputRejected);
       parameters_ = start_parameters_;
       apply_fallback(out);

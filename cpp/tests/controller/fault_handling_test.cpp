@@ -216,6 +216,12 @@ TEST(AdaptivePidSettingsErrors, InconsistentSettingsAreRejectedWithAMessage) {
   EXPECT_NO_THROW(Manipulator(manipulator_model().net, settings));
   settings.input_box.upper(0) = settings.input_box.lower(0);
   EXPECT_THROW(Manipulator(manipulator_model().net, settings), std::invalid_argument);
+  // Barrier: the starting gains must satisfy g > 0 (here g = (0.02 + 0.5)(0 + 1) - 0.52 = 0).
+  auto msd = pinnpid_test::msd_settings(msd_model());
+  msd.initial_gains.resize(3);
+  msd.initial_gains << 0.0, 0.52, 0.02;
+  using Constrained = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz>;
+  EXPECT_THROW(Constrained(msd_model().net, msd), std::invalid_argument);
 }
 
 TEST(AdaptivePidDeterminism, IterationCapGivesBitIdenticalRuns) {

@@ -8,3 +8,10 @@ add_test(NAME Embedded.Aarch64UnderQemuMatchesX86
                  -DHOST_CHECK=$<TARGET_FILE:pinnpid_core_check> -DEIGEN_INCLUDE_DIR=${_pinnpid_eigen_include}
                  -P ${CMAKE_CURRENT_LIST_DIR}/embedded_check.cmake)
 set_tests_properties(Embedded.Aarch64UnderQemuMatchesX86 PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77)
+
+# Cortex-M7 bare-metal build of one float32 controller step (skipped without arm-none-eabi).
+add_test(NAME Embedded.CortexM7FirmwareStepLinksWithoutHeap
+         COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DWORK_DIR=${PROJECT_BINARY_DIR}/firmware
+                 -DGENERATOR_TOOL=$<TARGET_FILE:pinnpid-weights-to-header> -DEIGEN_INCLUDE_DIR=${_pinnpid_eigen_include}
+                 -P ${CMAKE_CURRENT_LIST_DIR}/firmware_check.cmake)
+set_tests_properties(Embedded.CortexM7FirmwareStepLinksWithoutHeap PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77)
