@@ -15,3 +15,11 @@ add_test(NAME Embedded.CortexM7FirmwareStepLinksWithoutHeap
                  -DGENERATOR_TOOL=$<TARGET_FILE:pinnpid-weights-to-header> -DEIGEN_INCLUDE_DIR=${_pinnpid_eigen_include}
                  -P ${CMAKE_CURRENT_LIST_DIR}/firmware_check.cmake)
 set_tests_properties(Embedded.CortexM7FirmwareStepLinksWithoutHeap PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77)
+
+# Instruction counts of one step (callgrind; skipped without valgrind).
+add_executable(pinnpid_step_instructions ${CMAKE_CURRENT_LIST_DIR}/step_instructions.cpp)
+target_link_libraries(pinnpid_step_instructions PRIVATE pinnpid::pinnpid pinnpid_project_flags)
+add_test(NAME Embedded.InstructionCountsPerIterationAndStep
+         COMMAND ${CMAKE_COMMAND} -DTOOL=$<TARGET_FILE:pinnpid_step_instructions> -DMODELS=${PROJECT_SOURCE_DIR}/models
+                 -DWORK_DIR=${PROJECT_BINARY_DIR}/callgrind -P ${CMAKE_CURRENT_LIST_DIR}/instruction_counts.cmake)
+set_tests_properties(Embedded.InstructionCountsPerIterationAndStep PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
