@@ -19,7 +19,7 @@ if(NOT rc EQUAL 0)
   message(FATAL_ERROR "generating the model header failed:\n${log}")
 endif()
 set(flags -mcpu=cortex-m7 -mfpu=fpv5-d16 -mfloat-abi=hard -mthumb -O2 -std=c++17 -fno-exceptions -fno-rtti
-          -ffunction-sections -fdata-sections -fstack-usage -Wall -Wextra -Werror
+          -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su -Wall -Wextra -Werror
           -DPINNPID_NO_FILE_IO -DPINNPID_NO_STD_CLOCK -DEIGEN_NO_MALLOC -DEIGEN_MAX_ALIGN_BYTES=32 -DNDEBUG
           -I${SOURCE_DIR}/cpp/include -isystem ${EIGEN_INCLUDE_DIR} -I${WORK_DIR})
 # Any reference to the heap or to exception/RTTI support becomes an undefined symbol.
@@ -67,4 +67,15 @@ foreach(line IN LISTS frames)
     set(step_frame "${line}")
   endif()
 endforeach()
-message("stack (-fstack-usage): step entry frame: ${step_frame}\nlargest frame: ${largest_line}")
+message("stack (-fstack-usage): largest single frame: ${largest_line}")
+# The step's worst-case stack: frames summed along the deepest path of its call graph.
+find_program(PYTHON3 python3)
+file(GLOB ci_files ${WORK_DIR}/*.ci)
+if(PYTHON3 AND ci_files)
+  execute_process(COMMAND ${PYTHON3} ${SOURCE_DIR}/tools/stack_depth.py pinnpid_firmware_step ${ci_files}
+                  RESULT_VARIABLE rc OUTPUT_VARIABLE depth ERROR_VARIABLE depth)
+  message("${depth}")
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "the step's stack has no static bound")
+  endif()
+endif()
