@@ -64,6 +64,18 @@ enum class InputSaturation : int {
   kSmooth = 1,
 };
 
+// How the adjoint sweep differentiates the model along the rollout.
+enum class ModelDerivative : int {
+  // Forward-mode Jacobians (Out x In) at every model evaluation of the rollout, then J^T times
+  // the adjoint.
+  kForwardJacobian = 0,
+  // One reverse-mode vector-Jacobian product per evaluation (a backward pass through the net,
+  // about the cost of a forward pass), from activations kept during the rollout. Used when the
+  // model provides forward_traced() and vector_jacobian_product() (Mlp does); otherwise
+  // kForwardJacobian. Same gradient to rounding, ~30 % less work per iteration (README).
+  kVectorJacobianProduct = 1,
+};
+
 struct AdamSettings {
   double learning_rate = 1e-2;
   double beta1 = 0.9;
@@ -114,6 +126,7 @@ struct AdaptivePidSettings {
   Quadrature quadrature = Quadrature::kTrapezoid;
   InputSaturation saturation = InputSaturation::kSmooth;
   Scalar saturation_width = Scalar(0.02);  // s of kSmooth, as a fraction of the box half-width
+  ModelDerivative model_derivative = ModelDerivative::kVectorJacobianProduct;
 
   // The actuator's input set U: the applied input is clipped to it.
   Box<Scalar, M> input_box{InputVector::Constant(Scalar(-1)), InputVector::Constant(Scalar(1))};

@@ -128,6 +128,45 @@ class Mlp {
     store_jacobian(z, ws, J);
   }
 
+  // ---- reverse-mode products (real time) --------------------------------------------------------
+
+  // What a vector-Jacobian product needs of one evaluation: the hidden activations and the
+  // plain output. Fixed size.
+  struct Trace {
+    Eigen::Matrix<Scalar, Hidden, Layers> activation;
+    Output plain;
+  };
+
+  // forward(), keeping the evaluation's Trace.
+  void forward_traced(const Input& z, Output& y, Trace& trace, Workspace& ws) const noexcept {
+    detail::propagate_hidden<false>(*this, z.data(), ws);
+    detail::compute_plain_output(*this, ws);
+    detail::apply_output_form(output_form_, In, Out, z.data(), ws.plain_output(), y.data());
+    for (int l = 0; l < Layers; ++l) {
+      trace.activation.col(l) = Eigen::Map<const HiddenVector>(ws.activation(l));
+    }
+    trace.plain = Eigen::Map<const Output>(ws.plain_output());
+  }
+
+  // gz = (d y / d z)^T gy at the evaluation `trace` recorded for input z: one backward pass
+  // (about the cost of forward), instead of the In columns of the forward-mode Jacobian.
+  void vector_jacobian_product(const Input& z, const Trace& trace, const Output& gy, Input& gz) const noexcept {
+    const bool residual = output_form_ == OutputForm::kInitialStateResidual;
+    const Output g_plain = (residual ? Output(z(0) * gy) : gy).cwiseProduct(output_scale_);
+    // lazyProduct: coefficient-wise kernels, which GCC 12 vectorises without the false
+    // -Waggressive-loop-optimizations it reports inside Eigen's GEMV here.
+    HiddenVector a = output_weight_.transpose().lazyProduct(g_plain);  // d / d h_L
+    for (int l = Layers - 1; l >= 0; --l) {
+      a = a.cwiseProduct((HiddenVector::Ones() - trace.activation.col(l).cwiseAbs2()));  // through tanh
+      if (l > 0) a = hidden_weight_[static_cast<std::size_t>(l - 1)].transpose().lazyProduct(a).eval();
+    }
+    gz = scaled_input_weight_.transpose().lazyProduct(a);
+    if (residual) {
+      gz(0) += trace.plain.dot(gy);
+      gz.template segment<Out>(1) += gy;
+    }
+  }
+
   // Convenience overloads with a Workspace on the stack.
   void forward(const Input& z, Output& y) const noexcept {
     Workspace ws;

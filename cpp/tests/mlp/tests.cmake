@@ -7,7 +7,8 @@ pinnpid_add_gtest(pinnpid_mlp_tests SOURCES
   ${_pinnpid_mlp_tests}/mlp_evaluation_test.cpp
   ${_pinnpid_mlp_tests}/mlp_kernels_test.cpp
   ${_pinnpid_mlp_tests}/weight_file_test.cpp
-  ${_pinnpid_mlp_tests}/torch_fixture_test.cpp)
+  ${_pinnpid_mlp_tests}/torch_fixture_test.cpp
+  ${_pinnpid_mlp_tests}/vector_jacobian_product_test.cpp)
 
 # Its own binary: it replaces the global allocation functions and redefines eigen_assert.
 pinnpid_add_gtest(pinnpid_mlp_allocation_tests SOURCES ${_pinnpid_mlp_tests}/mlp_allocation_test.cpp)

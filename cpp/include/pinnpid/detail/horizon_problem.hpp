@@ -21,6 +21,8 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <type_traits>
+#include <utility>
 
 #include <Eigen/Core>
 
@@ -30,8 +32,28 @@
 namespace pinnpid {
 namespace detail {
 
+// Whether Model offers reverse-mode vector-Jacobian products (Mlp's forward_traced and
+// vector_jacobian_product with its Trace).
+template <class M, class = void>
+struct has_vector_jacobian_product : std::false_type {};
+template <class M>
+struct has_vector_jacobian_product<
+    M, std::void_t<typename M::Trace,
+                   decltype(std::declval<const M&>().vector_jacobian_product(
+                       std::declval<const typename M::Input&>(), std::declval<const typename M::Trace&>(),
+                       std::declval<const typename M::Output&>(), std::declval<typename M::Input&>()))>>
+    : std::true_type {};
+
+struct NoTrace {};
+
 template <class Model, int MaxHorizon, class Constraint>
 class HorizonProblem {
+  static constexpr bool kHasVjp = has_vector_jacobian_product<Model>::value;
+  struct NoTraceHolder {
+    using Trace = NoTrace;
+  };
+  using Trace = typename std::conditional_t<kHasVjp, Model, NoTraceHolder>::Trace;
+
  public:
   using Scalar = typename Model::Scalar;
   static constexpr int N = Model::kOutputSize;
@@ -62,6 +84,7 @@ class HorizonProblem {
     mu_ = settings.regularization_weight;
     quadrature_ = settings.quadrature;
     saturation_ = settings.saturation;
+    use_vjp_ = kHasVjp && settings.model_derivative == ModelDerivative::kVectorJacobianProduct;
     input_lower_ = settings.input_box.lower;
     input_upper_ = settings.input_box.upper;
     saturation_scale_ = (settings.saturation_width * Scalar(0.5) * (input_upper_ - input_lower_)).cwiseMax(
@@ -178,20 +201,12 @@ class HorizonProblem {
       z(0) = dt_;
       z.template segment<N>(1) = x_[s];
       z.template segment<M>(1 + N) = u_[s];
-      if (with_gradient) {
-        model_->forward_and_jacobian(z, y, jacobian_end_[s], workspace_);
-      } else {
-        model_->forward(z, y, workspace_);
-      }
+      evaluate_model(z, y, with_gradient, jacobian_end_[s], trace_end_[s]);
       x_[s + 1] = y;
       State quadrature_sum = w_start_ * x_[s] + w_end_ * x_[s + 1];
       if (simpson) {
         z(0) = half * dt_;
-        if (with_gradient) {
-          model_->forward_and_jacobian(z, y, jacobian_mid_[s], workspace_);
-        } else {
-          model_->forward(z, y, workspace_);
-        }
+        evaluate_model(z, y, with_gradient, jacobian_mid_[s], trace_mid_[s]);
         quadrature_sum += w_mid_ * y;
       }
       ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
@@ -230,13 +245,12 @@ class HorizonProblem {
     for (int j = horizon_ - 1; j >= 0; --j) {
       const std::size_t s = static_cast<std::size_t>(j);
       const State gy = gx - inv_dt * gd - w_end_ * gi;
-      const auto& jac = jacobian_end_[s];
-      State gxj = jac.template block<N, N>(0, 1).transpose() * gy + inv_dt * gd - w_start_ * gi;
-      InputVector gu = jac.template block<N, M>(0, 1 + N).transpose() * gy;
+      State gxj = inv_dt * gd - w_start_ * gi;
+      InputVector gu = InputVector::Zero();
+      pull_back(s, dt_, gy, jacobian_end_[s], trace_end_[s], gxj, gu);
       if (simpson) {
         const State gm = -w_mid_ * gi;
-        gxj.noalias() += jacobian_mid_[s].template block<N, N>(0, 1).transpose() * gm;
-        gu.noalias() += jacobian_mid_[s].template block<N, M>(0, 1 + N).transpose() * gm;
+        pull_back(s, Scalar(0.5) * dt_, gm, jacobian_mid_[s], trace_mid_[s], gxj, gu);
       }
       State gij = gi;
       State gdj = State::Zero();
@@ -267,7 +281,48 @@ class HorizonProblem {
     }
   }
 
+  // phi at z; with the gradient also what the adjoint needs: the Jacobian, or the trace for a
+  // vector-Jacobian product.
+  void evaluate_model(const typename Model::Input& z, typename Model::Output& y, bool with_gradient,
+                      typename Model::Jacobian& jacobian, Trace& trace) noexcept {
+    if (!with_gradient) {
+      model_->forward(z, y, workspace_);
+      return;
+    }
+    if constexpr (kHasVjp) {
+      if (use_vjp_) {
+        model_->forward_traced(z, y, trace, workspace_);
+        return;
+      }
+    }
+    (void)trace;
+    model_->forward_and_jacobian(z, y, jacobian, workspace_);
+  }
+
+  // Adds (d phi / d x0)^T g to gx and (d phi / d u)^T g to gu for the evaluation at
+  // z = [t, x_j, u_j].
+  void pull_back(std::size_t j, Scalar t, const State& g, const typename Model::Jacobian& jacobian, const Trace& trace,
+                 State& gx, InputVector& gu) const noexcept {
+    if constexpr (kHasVjp) {
+      if (use_vjp_) {
+        typename Model::Input z;
+        z(0) = t;
+        z.template segment<N>(1) = x_[j];
+        z.template segment<M>(1 + N) = u_[j];
+        typename Model::Input gz;
+        model_->vector_jacobian_product(z, trace, g, gz);
+        gx += gz.template segment<N>(1);
+        gu += gz.template segment<M>(1 + N);
+        return;
+      }
+    }
+    (void)trace;
+    gx.noalias() += jacobian.template block<N, N>(0, 1).transpose() * g;
+    gu.noalias() += jacobian.template block<N, M>(0, 1 + N).transpose() * g;
+  }
+
   const Model* model_ = nullptr;
+  bool use_vjp_ = false;
   const Constraint* constraint_ = nullptr;
   typename Model::Workspace workspace_;
   GainSchedule schedule_ = GainSchedule::kHeld;
@@ -298,6 +353,8 @@ class HorizonProblem {
   std::array<InputVector, MaxHorizon> slope_{};
   std::array<typename Model::Jacobian, MaxHorizon> jacobian_end_{};
   std::array<typename Model::Jacobian, MaxHorizon> jacobian_mid_{};
+  std::array<Trace, MaxHorizon> trace_end_{};
+  std::array<Trace, MaxHorizon> trace_mid_{};
 };
 
 }  // namespace detail
