@@ -1,5 +1,6 @@
 find_package(benchmark REQUIRED)
 add_executable(pinnpid-bench bench_mlp.cpp bench_controller.cpp)
 target_link_libraries(pinnpid-bench PRIVATE pinnpid::pinnpid pinnpid_project_flags benchmark::benchmark)
+target_include_directories(pinnpid-bench PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 target_compile_definitions(pinnpid-bench PRIVATE PINNPID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(pinnpid-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

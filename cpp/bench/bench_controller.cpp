@@ -10,6 +10,7 @@
 #include "pinnpid/adaptive_pid.hpp"
 #include "pinnpid/mlp.hpp"
 #include "pinnpid/pinn_model.hpp"
+#include "support/paper_settings.hpp"
 
 namespace {
 
@@ -25,15 +26,7 @@ const pinnpid::PinnModel<Net<Scalar>>& manipulator_model() {
 template <typename Scalar>
 typename pinnpid::AdaptivePid<Net<Scalar>>::Settings paper_settings(int iterations) {
   auto s = manipulator_model<Scalar>().default_settings();
-  s.state_weight << Scalar(100), Scalar(100), Scalar(0.01), Scalar(0.01);
-  s.terminal_weight = s.state_weight;
-  s.input_weight.setConstant(Scalar(0.01));
-  s.input_box.lower.setConstant(Scalar(-0.48));
-  s.input_box.upper.setConstant(Scalar(0.48));
-  s.gain_lower.resize(6);
-  s.gain_upper.resize(6);
-  s.gain_lower << 0, 0, -3, -3, 0, 0;
-  s.gain_upper << 3, 3, 3, 3, 3, 3;
+  pinnpid_test::set_manipulator_weights(s);
   s.deterministic = true;
   s.max_iterations = iterations;
   s.gain_tolerance = Scalar(0);  // always run the full count

@@ -7,6 +7,7 @@
 #include "pinnpid/adaptive_pid.hpp"
 #include "pinnpid/mlp.hpp"
 #include "pinnpid/pinn_model.hpp"
+#include "support/paper_settings.hpp"
 
 namespace pinnpid_test {
 
@@ -29,31 +30,9 @@ pinnpid::PinnModel<MsdNet<Scalar>> load_msd() {
 // The paper's regulation/servo settings of the manipulator.
 template <class Model>
 auto manipulator_settings(const Model& model) {
-  using Scalar = typename Model::Scalar;
   auto s = model.default_settings();
-  s.state_weight << Scalar(100), Scalar(100), Scalar(0.01), Scalar(0.01);
-  s.terminal_weight = s.state_weight;
-  s.input_weight.setConstant(Scalar(0.01));
-  s.input_box.lower.setConstant(Scalar(-0.48));
-  s.input_box.upper.setConstant(Scalar(0.48));
-  s.gain_lower.resize(6);
-  s.gain_upper.resize(6);
-  s.gain_lower << 0, 0, -3, -3, 0, 0;
-  s.gain_upper << 3, 3, 3, 3, 3, 3;
+  set_manipulator_weights(s);
   return s;
-}
-
-// The paper's MSD servo settings (the plant's M, D, K = 1, 0.5, 1).
-template <class Settings>
-void set_msd_weights(Settings& s) {
-  using Scalar = typename Settings::StateVector::Scalar;
-  s.state_weight << Scalar(1000), Scalar(1);
-  s.terminal_weight = s.state_weight;
-  s.input_weight.setConstant(Scalar(0.01));
-  s.input_box.lower.setConstant(Scalar(-1));
-  s.input_box.upper.setConstant(Scalar(1));
-  s.gain_lower.setZero(3);
-  s.gain_upper.setConstant(3, Scalar(5));
 }
 
 template <class Model>

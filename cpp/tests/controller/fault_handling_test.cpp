@@ -272,15 +272,22 @@ struct SlowManipulator {
   }
 };
 
-TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
-  const SlowManipulator model{&manipulator_model().net};
+// A 2 ms budget on the simulated clock, no margin, no measurement-check evaluation (which would
+// shift the exact counts the tests expect).
+Manipulator::Settings simulated_clock_settings() {
   auto settings = manipulator_settings();
   settings.deterministic = false;
   settings.max_iterations = 1000;
   settings.budget_us = 2000.0;
   settings.budget_margin = 0.0;
   settings.clock = pinnpid::ClockSource{&read_simulated, nullptr};
-  settings.innovation_limit = 0.0;  // no measurement-check evaluation: keeps the count below exact
+  settings.innovation_limit = 0.0;
+  return settings;
+}
+
+TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
+  const SlowManipulator model{&manipulator_model().net};
+  const auto settings = simulated_clock_settings();
   pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
   for (int k = 0; k < 3; ++k) {
     const auto& result = controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero());
@@ -298,13 +305,7 @@ TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
 // optimiser in later steps: the estimate is a median, not a maximum.
 TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
   const SlowManipulator model{&manipulator_model().net};
-  auto settings = manipulator_settings();
-  settings.deterministic = false;
-  settings.max_iterations = 1000;
-  settings.budget_us = 2000.0;
-  settings.budget_margin = 0.0;
-  settings.clock = pinnpid::ClockSource{&read_simulated, nullptr};
-  settings.innovation_limit = 0.0;  // no measurement-check evaluation: keeps the count below exact
+  const auto settings = simulated_clock_settings();
   pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
   evaluations = 0;
   spike_at = 700;  // inside the second step
