@@ -124,11 +124,8 @@ class AdaptivePid {
     parameters_.resize(n_parameters);
     last_good_gains_.resize(p);
     if (p > 0) {
-      GainVector start = settings_.initial_gains.size() == p
-                             ? GainVector(settings_.initial_gains)
-                             : GainVector(Scalar(0.5) * (settings_.gain_lower + settings_.gain_upper));
-      last_good_gains_ = start;
-      for (int k = 0; k < n_parameters / p; ++k) parameters_.segment(k * p, p) = start;
+      for (int a = 0; a < p; ++a) last_good_gains_(a) = initial_gain(a);
+      for (int k = 0; k < n_parameters / p; ++k) parameters_.segment(k * p, p) = last_good_gains_;
     }
     moment1_.setZero(n_parameters);
     moment2_.setZero(n_parameters);
@@ -190,10 +187,7 @@ class AdaptivePid {
 
     if (frozen_) {
       out.termination = Termination::kFrozen;
-      InputVector output;
-      problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
-      hold_prediction(out);
-      apply(out, output);
+      apply_fallback(out);  // the PID law with the held gains, as the fallbacks use it
       return finish(out, start_ns, timed);
     }
     optimise(out, start_ns, timed);
@@ -409,14 +403,17 @@ class AdaptivePid {
     }
   }
 
+  // Gain a of the first step: initial_gains, or the centre of the gain box.
+  Scalar initial_gain(int a) const noexcept {
+    return settings_.initial_gains.size() == gain_count()
+               ? settings_.initial_gains(a)
+               : Scalar(0.5) * (settings_.gain_lower(a) + settings_.gain_upper(a));
+  }
+
   bool initial_gains_feasible() const noexcept {
-    const int p = Problem::gain_count(settings_);
+    const int p = gain_count();
     std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gains{};
-    for (int a = 0; a < p; ++a) {
-      gains[static_cast<std::size_t>(a)] = settings_.initial_gains.size() == p
-                                               ? settings_.initial_gains(a)
-                                               : Scalar(0.5) * (settings_.gain_lower(a) + settings_.gain_upper(a));
-    }
+    for (int a = 0; a < p; ++a) gains[static_cast<std::size_t>(a)] = initial_gain(a);
     return constraint_.value(gains.data(), p) > Scalar(0);
   }
 
@@ -426,11 +423,7 @@ class AdaptivePid {
     if (!Constraint::kActive || problem_.feasible(gains)) return;
     const int p = gain_count();
     std::array<Scalar, static_cast<std::size_t>(kMaxGains)> anchor{};
-    for (int a = 0; a < p; ++a) {
-      anchor[static_cast<std::size_t>(a)] = settings_.initial_gains.size() == p
-                                                ? settings_.initial_gains(a)
-                                                : Scalar(0.5) * (settings_.gain_lower(a) + settings_.gain_upper(a));
-    }
+    for (int a = 0; a < p; ++a) anchor[static_cast<std::size_t>(a)] = initial_gain(a);
     Scalar weight = Scalar(0.5);
     std::array<Scalar, static_cast<std::size_t>(kMaxGains)> trial{};
     for (int attempt = 0; attempt < 40; ++attempt, weight *= Scalar(0.5)) {
@@ -573,7 +566,8 @@ class AdaptivePid {
     apply(out, output);
   }
 
-  // The PID law with the last good gains on the measured error, clamped.
+  // The PID law with the last good gains on the measured error, clamped (also the frozen-gain
+  // step).
   void apply_fallback(StepResult& out) noexcept {
     InputVector output;
     problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
