@@ -128,21 +128,24 @@ def main(argv: list[str] | None = None) -> int:
                     points.append({"controller": controller, "budget_ms": budget,
                                    "iae": [c["iae"] for c in m["coordinates"]],
                                    "compute_p99_ms": m["compute_us"]["p99"] / 1e3,
-                                   "compute_max_ms": m["compute_us"]["max"] / 1e3})
+                                   "compute_max_ms": m["compute_us"]["max"] / 1e3,
+                                   "compute_cpu_p99_ms": m["compute_cpu_us"]["p99"] / 1e3,
+                                   "compute_cpu_max_ms": m["compute_cpu_us"]["max"] / 1e3})
             sweep = {"scenario": scenario, "points": points}
             path = args.out / f"budget_sweep_{scenario}.json"
             path.write_text(json.dumps(sweep, indent=1) + "\n")
             plot("plot_budget_sweep.py", [str(path)])
             summary["sweeps"][scenario] = sweep
             markdown += [f"\n### Budget sweep, {scenario} (IAE summed over the controlled coordinates; "
-                         "compute p99 / max per step [ms])\n",
+                         "compute p99 / max per step [ms], wall; thread CPU)\n",
                          "| budget [ms] | " + " | ".join(SWEEP_CONTROLLERS) + " |",
                          "| --- |" + " --- |" * len(SWEEP_CONTROLLERS)]
             for budget in SWEEP_BUDGETS_MS:
                 cells = []
                 for controller in SWEEP_CONTROLLERS:
                     p = next(q for q in points if q["controller"] == controller and q["budget_ms"] == budget)
-                    cells.append(f"{fmt(sum(p['iae']))} ({fmt(p['compute_p99_ms'])} / {fmt(p['compute_max_ms'])})")
+                    cells.append(f"{fmt(sum(p['iae']))} ({fmt(p['compute_p99_ms'])} / {fmt(p['compute_max_ms'])}; "
+                                 f"{fmt(p['compute_cpu_p99_ms'])} / {fmt(p['compute_cpu_max_ms'])})")
                 markdown.append(f"| {budget:g} | " + " | ".join(cells) + " |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

@@ -513,7 +513,9 @@ class AdaptivePid {
         // measured once, an iteration's estimate stands in for it.
         const std::int64_t iteration_estimate = recent_median(iteration_ns_);
         const std::int64_t final_estimate = final_measured_ ? recent_median(final_ns_) : iteration_estimate;
-        const double need = grow * static_cast<double>(iteration_estimate + final_estimate);
+        const std::int64_t typical = iteration_estimate + final_estimate;
+        const std::int64_t interference = interference_ns_ < typical ? interference_ns_ : typical;
+        const double need = grow * static_cast<double>(typical) + static_cast<double>(interference);
         if (static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
           out.termination = Termination::kBudgetExhausted;
           break;
@@ -599,7 +601,22 @@ class AdaptivePid {
     for (int j = 0; j < MaxHorizon; ++j) out.predicted_inputs.col(j) = input_previous_;
   }
 
-  static void record(std::array<std::int64_t, 8>& history, int& slot, std::int64_t value) noexcept {
+  // Records a duration, and the interference reserve: the largest recent excess of a duration
+  // over its median (an interrupt or timer tick landing in it; on this project's test machine,
+  // 20-80 us every 4 ms). A multiplicative margin cannot cover such an additive delay when an
+  // iteration takes only ~30 us. The reserve is forgotten linearly, by 1/128 of the measured
+  // time, so that it spans several tick periods; it is capped at the typical iteration plus
+  // final evaluation where it is used, so that one preempted iteration can cost a few later
+  // iterations but never starve the optimiser.
+  void record(std::array<std::int64_t, 8>& history, int& slot, std::int64_t value) noexcept {
+    const bool iteration = &history == &iteration_ns_;
+    const std::int64_t median = recent_median(history);
+    const std::int64_t other = recent_median(iteration ? final_ns_ : iteration_ns_);
+    const std::int64_t forgotten = interference_ns_ - value / 128;
+    interference_ns_ = forgotten > 0 ? forgotten : 0;
+    if (median > 0 && value - median > interference_ns_) interference_ns_ = value - median;
+    const std::int64_t cap = median + (other > 0 ? other : median);
+    if (interference_ns_ > cap) interference_ns_ = cap;
     history[static_cast<std::size_t>(slot)] = value;
     slot = (slot + 1) % 8;
   }
@@ -642,6 +659,7 @@ class AdaptivePid {
   int adam_step_ = 0;
   std::array<std::int64_t, 8> iteration_ns_{};
   std::array<std::int64_t, 8> final_ns_{};
+  std::int64_t interference_ns_ = 0;
   int iteration_slot_ = 0;
   int final_slot_ = 0;
   bool final_measured_ = false;

@@ -9,6 +9,8 @@
 #include <random>
 #include <stdexcept>
 
+#include <time.h>
+
 #include "input_sequence_mpc.hpp"
 #include "pinnpid/adaptive_pid.hpp"
 #include "pinnpid/mlp.hpp"
@@ -183,6 +185,14 @@ std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOpt
   throw std::invalid_argument("unknown controller '" + name + "' (adaptive, fixed, pinn-mpc, nominal-mpc)");
 }
 
+// The calling thread's CPU time [us]: excludes the time it was descheduled, and on a KVM guest
+// with steal-time accounting, the time the host preempted its virtual CPU.
+double thread_cpu_us() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e6 * static_cast<double>(ts.tv_sec) + 1e-3 * static_cast<double>(ts.tv_nsec);
+}
+
 double percentile(std::vector<double> values, double q) {
   if (values.empty()) return kNaN;
   std::sort(values.begin(), values.end());
@@ -322,15 +332,19 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
     }
     m.coordinates.push_back(cm);
   }
-  std::vector<double> compute;
+  std::vector<double> compute, cpu;
   for (int k = 0; k < steps; ++k) {
     const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
     m.status_share[row.status] += 1.0 / steps;
     compute.push_back(row.compute_us);
+    cpu.push_back(row.cpu_us);
   }
   m.compute_median_us = percentile(compute, 0.5);
   m.compute_p99_us = percentile(compute, 0.99);
   m.compute_max_us = percentile(compute, 1.0);
+  m.compute_cpu_median_us = percentile(cpu, 0.5);
+  m.compute_cpu_p99_us = percentile(cpu, 0.99);
+  m.compute_cpu_max_us = percentile(cpu, 1.0);
   if (sc.plant == PlantKind::kMsd && !rows.empty() && rows.front().gains.size() == 3) {
     const MassSpringDamperParams p{};
     double sum = 0.0;
@@ -514,7 +528,9 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
     }
     const Eigen::MatrixXd window = options.preview ? sc.reference_window(t, horizon)
                                                    : Eigen::MatrixXd(sc.reference_at(t).replicate(1, horizon + 1));
+    const double cpu_before = thread_cpu_us();
     const ControllerOutput out = controller->step(measured, window);
+    const double cpu_used = thread_cpu_us() - cpu_before;
     TrajectoryRow row;
     row.t = t;
     row.x = x;
@@ -524,6 +540,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
     row.cost = out.cost;
     row.iterations = out.iterations;
     row.compute_us = out.compute_us;
+    row.cpu_us = cpu_used;
     row.status = out.status;
     result.rows.push_back(row);
     Eigen::VectorXd applied = out.input;
@@ -543,6 +560,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
   end.gains = Eigen::VectorXd::Constant(static_cast<Eigen::Index>(result.gain_names.size()), kNaN);
   end.cost = kNaN;
   end.compute_us = kNaN;
+  end.cpu_us = kNaN;
   end.status = "-";
   result.rows.push_back(end);
   result.metrics = compute_metrics(sc, result.rows);

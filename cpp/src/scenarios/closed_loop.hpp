@@ -58,7 +58,8 @@ struct TrajectoryRow {
   Eigen::VectorXd x, reference, input, gains;
   double cost = 0.0;
   int iterations = 0;
-  double compute_us = 0.0;
+  double compute_us = 0.0;  // step() wall time as the controller measured it (its budget clock)
+  double cpu_us = 0.0;      // thread CPU time of the step, measured by the runner (not in the CSV)
   std::string status;
 };
 
@@ -93,6 +94,9 @@ struct RunMetrics {
   std::vector<CoordinateMetrics> coordinates;
   std::map<std::string, double> status_share;
   double compute_median_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
+  // Thread CPU time per step: the wall time less the time the thread was not running
+  // (descheduled, or its virtual CPU preempted by the host).
+  double compute_cpu_median_us = 0.0, compute_cpu_p99_us = 0.0, compute_cpu_max_us = 0.0;
   // MSD only: the frozen-gain loop L_k(s) = (Kp + Ki/s + Kd s) / (M s^2 + D s + K) per step.
   std::vector<double> margin_t, stability_margin, crossover_rad_s;
   double mean_crossover_rad_s = 0.0;

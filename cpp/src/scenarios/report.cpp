@@ -104,7 +104,9 @@ std::string metrics_json(const RunResult& r) {
     first = false;
   }
   o << "}, \"compute_us\": {\"median\": " << json_number(m.compute_median_us) << ", \"p99\": " << json_number(m.compute_p99_us)
-    << ", \"max\": " << json_number(m.compute_max_us) << "}";
+    << ", \"max\": " << json_number(m.compute_max_us) << "}, \"compute_cpu_us\": {\"median\": "
+    << json_number(m.compute_cpu_median_us) << ", \"p99\": " << json_number(m.compute_cpu_p99_us)
+    << ", \"max\": " << json_number(m.compute_cpu_max_us) << "}";
   if (!m.stability_margin.empty()) {
     o << ", \"mean_crossover_rad_s\": " << json_number(m.mean_crossover_rad_s)
       << ", \"min_stability_margin\": " << json_number(m.min_stability_margin)

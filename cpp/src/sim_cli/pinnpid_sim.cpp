@@ -111,8 +111,10 @@ int main(int argc, char** argv) {
         for (double s : c.settling_time) std::printf(" %.3g", s);
         std::printf("\n");
       }
-      std::printf("  compute per step [us]: median %.0f, p99 %.0f, max %.0f\n", result.metrics.compute_median_us,
-                  result.metrics.compute_p99_us, result.metrics.compute_max_us);
+      std::printf("  compute per step [us]: median %.0f, p99 %.0f, max %.0f (thread CPU time: %.0f, %.0f, %.0f)\n",
+                  result.metrics.compute_median_us, result.metrics.compute_p99_us, result.metrics.compute_max_us,
+                  result.metrics.compute_cpu_median_us, result.metrics.compute_cpu_p99_us,
+                  result.metrics.compute_cpu_max_us);
       if (!out_dir.empty()) std::printf("  wrote %s/trajectory.csv and %s/metrics.json\n", out_dir.c_str(), out_dir.c_str());
     }
     return 0;

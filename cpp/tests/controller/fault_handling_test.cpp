@@ -4,10 +4,12 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "controller_test_support.hpp"
 #include "support/exact_msd_flow.hpp"
@@ -302,20 +304,29 @@ TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
 }
 
 // One preempted iteration (10 ms in a 2 ms budget) overruns its own step, but must not stop the
-// optimiser in later steps: the estimate is a median, not a maximum.
+// optimiser in later steps: the interrupt reserve it leaves is capped at one iteration plus
+// the final evaluation (200 us here), so later steps lose at most two of their 19 iterations,
+// and it is forgotten within 1/128 of the measured time (200 us after 25.6 ms: 13 steps).
 TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
   const SlowManipulator model{&manipulator_model().net};
   const auto settings = simulated_clock_settings();
   pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
   evaluations = 0;
   spike_at = 700;  // inside the second step
-  for (int k = 0; k < 6; ++k) {
-    const auto& result = controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero());
-    if (k >= 2) {
-      EXPECT_EQ(result.iterations, 19) << "step " << k;
-    }
+  std::vector<int> counts;
+  for (int k = 0; k < 20; ++k) {
+    counts.push_back(controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero()).iterations);
   }
   spike_at = -1;
+  for (int k = 2; k < 20; ++k) {
+    EXPECT_GE(counts[static_cast<std::size_t>(k)], 17) << "step " << k;
+    if (k >= 16) {
+      EXPECT_EQ(counts[static_cast<std::size_t>(k)], 19) << "step " << k;
+    }
+  }
+  std::printf("iterations per step after the preempted one:");
+  for (std::size_t k = 1; k < counts.size(); ++k) std::printf(" %d", counts[k]);
+  std::printf("\n");
 }
 
 TEST(AdaptivePidAntiWindup, SaturatedInputStopsTheIntegrator) {

@@ -14,3 +14,11 @@ pinnpid_add_gtest(pinnpid_paper_results_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/
 
 pinnpid_add_gtest(pinnpid_fault_injection_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/fault_injection_test.cpp
                   LIBS pinnpid_scenarios)
+
+# Budget compliance of every scenario on the real clock: labelled "timing" and run alone, like
+# the controller's timing tests.
+add_executable(pinnpid_scenario_timing_tests ${CMAKE_CURRENT_LIST_DIR}/scenario_budget_test.cpp)
+target_link_libraries(pinnpid_scenario_timing_tests PRIVATE pinnpid::pinnpid pinnpid_project_flags GTest::gtest_main
+                      pinnpid_scenarios)
+gtest_discover_tests(pinnpid_scenario_timing_tests DISCOVERY_TIMEOUT 60
+                     PROPERTIES TIMEOUT 600 LABELS timing RUN_SERIAL TRUE)

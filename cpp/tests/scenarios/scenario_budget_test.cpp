@@ -1,0 +1,67 @@
+// Every scenario's closed loop keeps the adaptive controller's step() inside its budget on the
+// real clock: p99 <= 1.05 B and max <= 1.5 B, at 0.5 and 1 ms (the smallest budgets of the
+// budget sweep, binding on every step) and at the default budget (10 % of dT = 20 ms). Labelled "timing" and run alone.
+//
+// A step's time is its wall time as the controller measured it, except for a step whose thread
+// was not running for more than 0.5 B of it (descheduled, or its virtual CPU preempted by the
+// host: single 1-4 ms stalls, several a second on the 2-core test machine): for such a step the
+// bound applies to the thread CPU time it used, as in the controller's timing tests.
+#include <gtest/gtest.h>
+#include <sys/mman.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "closed_loop.hpp"
+
+namespace {
+
+using namespace pinnpid::scenarios;
+
+class LockedMemoryEnvironment : public ::testing::Environment {
+ public:
+  void SetUp() override {
+    const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+    std::printf("scenario timing tests run with memory %s\n", locked ? "locked" : "not locked");
+  }
+};
+const auto* const locked_memory_environment = ::testing::AddGlobalTestEnvironment(new LockedMemoryEnvironment);
+
+double sorted_at(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
+}
+
+void check_budget(double budget_us) {
+  for (const Scenario& scenario : all_scenarios()) {
+    RunOptions options;
+    options.controller = "adaptive";
+    options.budget_us = budget_us;
+    const RunResult r = run_scenario(scenario, options);
+    const double budget = budget_us > 0.0 ? budget_us : 1e5 * scenario.dt;
+    std::vector<double> bounded;
+    int stalled = 0;
+    for (std::size_t k = 0; k + 1 < r.rows.size(); ++k) {
+      const TrajectoryRow& row = r.rows[k];
+      const bool not_running = row.compute_us - row.cpu_us > 0.5 * budget;
+      stalled += not_running;
+      bounded.push_back(not_running ? row.cpu_us : row.compute_us);
+    }
+    const double p99 = sorted_at(bounded, 0.99), max = sorted_at(bounded, 1.0);
+    const RunMetrics& m = r.metrics;
+    std::printf("%s, budget %.0f us, %zu steps: wall p99 %.3f B, max %.3f B; thread CPU p99 %.3f B, max %.3f B; "
+                "%d steps not running > 0.5 B (bounded by CPU time): p99 %.3f B, max %.3f B\n",
+                scenario.name.c_str(), budget, bounded.size(), m.compute_p99_us / budget, m.compute_max_us / budget,
+                m.compute_cpu_p99_us / budget, m.compute_cpu_max_us / budget, stalled, p99 / budget, max / budget);
+    EXPECT_LE(p99, 1.05 * budget) << scenario.name;
+    EXPECT_LE(max, 1.5 * budget) << scenario.name;
+  }
+}
+
+TEST(ScenarioTiming, EveryScenarioKeepsAHalfMillisecondBudget) { check_budget(500.0); }
+TEST(ScenarioTiming, EveryScenarioKeepsAOneMillisecondBudget) { check_budget(1000.0); }
+TEST(ScenarioTiming, EveryScenarioKeepsTheDefaultBudget) { check_budget(0.0); }
+
+}  // namespace
