@@ -7,9 +7,11 @@ hand-written adjoint. On both committed models, for 50 random states and referen
 (a) the cost and its gradient agree to 1e-9 relative (max-norm), for the default per-step
     schedule and a few cases of every other variant (held, one_step_ahead, Simpson, hard
     saturation, full matrix, velocity error, a reference window, the MSD barrier at rho 1 and 10);
-(b) after a fresh deterministic step with one Adam iteration: the reference's Adam fed the C++
-    gradient gives the C++ optimisation variables, torch's gradient is the C++ one to 1e-9, and
-    the fully independent variables agree to 1e-9 relative up to the part that Adam's slope
+(b) after a fresh deterministic step with one Adam iteration: the gains step() applies (the
+    first gain vector of the schedule) agree to 1e-9 relative (measured: bit-identical); the
+    reference's Adam fed the C++ gradient gives the C++ optimisation variables, torch's gradient
+    is the C++ one to 1e-9, and all the fully independent variables (the whole schedule) agree
+    to 1e-9 relative up to the part that Adam's slope
     (lr / eps = 1e5 at a zero gradient entry) times the gradient's rounding difference explains;
     the applied input, the prediction and the cost to 1e-9;
 (c) after 20 iterations the drift is printed; the strict checks run along the C++ optimiser's path
@@ -206,7 +208,7 @@ def step_comparison(model: str, iterations: int, cases, constraint: str | None =
     independents = reference.step_batch(states, references, iterations)
     replays = reference.step_batch(states, references, iterations, gradient=cpp_gradient)
     rows: dict[str, list[float]] = {name: [] for name in (
-        "independent", "replay", "path_gradient", "input", "prediction", "cost", "of_travel")}
+        "independent", "applied_gains", "replay", "path_gradient", "input", "prediction", "cost", "of_travel")}
     if iterations == 1:
         rows["unexplained"] = []
     if constraint is not None:
@@ -219,6 +221,9 @@ def step_comparison(model: str, iterations: int, cases, constraint: str | None =
         assert got["termination"] == independent["termination"] == "iteration_limit"
         np.testing.assert_array_equal(got["gains"], theta[:controller.gain_count])
         rows["independent"].append(relative_error(theta, independent["parameters"]))
+        # The gains step() applies: the first gain vector of the schedule.
+        p = controller.gain_count
+        rows["applied_gains"].append(relative_error(theta[:p], independent["parameters"][:p]))
         rows["replay"].append(relative_error(theta, replay["parameters"]))
         # torch's gradient against the C++ adjoint at every iterate of the C++ optimiser's path.
         rows["path_gradient"].append(max(relative_error(cpp, torch_gradient) for cpp, torch_gradient in
@@ -252,9 +257,12 @@ def summary(rows: dict[str, np.ndarray]) -> str:
 
 @pytest.mark.parametrize("model", sorted(MODELS))
 def test_first_iteration_matches(model: str) -> None:
-    """(b) One Adam iteration from the centre of the gain box: all optimisation variables.
+    """(b) One Adam iteration from the centre of the gain box: the applied gains, and all
+    optimisation variables.
 
-    Checked three ways: the reference's optimiser fed the C++ gradient reproduces the C++
+    The applied gains (the schedule's first gain vector, whose gradient entries are far from
+    zero) must agree to 1e-9 relative between the two independent implementations. The whole
+    schedule is checked three ways: the reference's optimiser fed the C++ gradient reproduces the C++
     variables (the Adam step, its bias correction and the box projection are the same); the
     gradient that fed it is torch's to 1e-9; and the fully independent variables agree to 1e-9
     relative wherever Adam's first step is not ill-conditioned. Where a gradient entry is near zero
@@ -267,6 +275,7 @@ def test_first_iteration_matches(model: str) -> None:
     rows = step_comparison(model, 1, random_cases(model, CASES, seed=51))
     print(f"\n{model} 1 iteration: {summary(rows)}; "
           f"{int(np.sum(rows['independent'] > TOLERANCE))} of {CASES} cases above {TOLERANCE:g} without the Adam slope")
+    assert rows["applied_gains"].max() <= TOLERANCE
     assert rows["replay"].max() <= 1e-12
     assert rows["path_gradient"].max() <= TOLERANCE
     assert rows["unexplained"].max() <= TOLERANCE
