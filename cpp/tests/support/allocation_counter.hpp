@@ -1,7 +1,10 @@
 // Heap-activity counter for the zero-allocation tests. Include it FIRST, in exactly one
 // translation unit of a test binary: it replaces the global operator new/delete family with
 // counting versions and, with glibc, also interposes malloc/calloc/realloc/free/posix_memalign/
-// aligned_alloc/memalign (Eigen allocates through std::malloc, not operator new). On top,
+// aligned_alloc/memalign (Eigen allocates through std::malloc, not operator new). Under
+// AddressSanitizer, which owns malloc (forwarding to glibc's __libc_malloc would hand ASan
+// memory glibc never allocated), the malloc family is counted through the sanitizer's
+// allocation hooks instead, which see every allocation of its allocator. On top,
 // Eigen's own guard (EIGEN_RUNTIME_NO_MALLOC) is armed with an eigen_assert that counts instead
 // of being compiled out in release builds. Counting only happens inside an AllocationWindow, so
 // GoogleTest's own allocations do not interfere. Redefining eigen_assert is safe only if this
@@ -12,6 +15,20 @@
 #include <cstddef>
 #include <cstdlib>
 #include <new>
+
+#if defined(__SANITIZE_ADDRESS__)
+#define PINNPID_TEST_ADDRESS_SANITIZER 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define PINNPID_TEST_ADDRESS_SANITIZER 1
+#endif
+#endif
+#if defined(PINNPID_TEST_ADDRESS_SANITIZER)
+// From the sanitizers' public <sanitizer/allocator_interface.h>, which clang ships and GCC does
+// not; the runtime (libasan) has the function either way.
+extern "C" int __sanitizer_install_malloc_and_free_hooks(void (*malloc_hook)(const volatile void*, std::size_t),
+                                                        void (*free_hook)(const volatile void*));
+#endif
 
 namespace allocation_counter {
 std::atomic<bool> counting{false};
@@ -35,6 +52,12 @@ inline void note_malloc() {
 #include <Eigen/Core>
 
 // ---- counting replacements of the global allocation functions --------------------------------
+// The replacements pair new with malloc and delete with free. Where GCC inlines both into a
+// caller (it does under the sanitizers) it sees delete's free() on new's pointer and warns.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
 
 void* operator new(std::size_t size) {
   allocation_counter::note_new();
@@ -62,8 +85,17 @@ void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
 void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
 void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic pop
+#endif
 
-#if defined(__GLIBC__)
+#if defined(PINNPID_TEST_ADDRESS_SANITIZER)
+namespace allocation_counter {
+inline void sanitizer_malloc_hook(const volatile void*, std::size_t) { note_malloc(); }
+inline void sanitizer_free_hook(const volatile void*) {}
+const int sanitizer_hooks_installed = __sanitizer_install_malloc_and_free_hooks(&sanitizer_malloc_hook, &sanitizer_free_hook);
+}  // namespace allocation_counter
+#elif defined(__GLIBC__)
 extern "C" {
 void* __libc_malloc(std::size_t) noexcept;
 void* __libc_calloc(std::size_t, std::size_t) noexcept;
