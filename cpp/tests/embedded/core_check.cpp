@@ -81,14 +81,15 @@ void check_controller(Controller& controller, const State& x0, const State& refe
 
 }  // namespace
 
-// --compare A B TOLERANCE: every "name value" line of A and B must have the same name and
-// values within TOLERANCE relative to max(1, |value|). Prints the largest difference.
-int compare(const char* a_path, const char* b_path, double tolerance) {
+// --compare A B TOLERANCE [all|network]: every "name value" line of A and B must have the same
+// name and values within TOLERANCE relative to max(1, |value|). Prints the largest difference.
+// "network" leaves the controller steps out of the bound (they are printed): see below.
+int compare(const char* a_path, const char* b_path, double tolerance, bool steps_bounded) {
   std::FILE* a = std::fopen(a_path, "r");
   std::FILE* b = std::fopen(b_path, "r");
   if (!a || !b) return 2;
   char a_name[128], b_name[128];
-  double a_value, b_value, worst = 0.0, reported_worst = 0.0;
+  double a_value, b_value, worst = 0.0, step_worst = 0.0;
   int lines = 0;
   std::string worst_name;
   while (std::fscanf(a, "%127s %lf%*[^\n]", a_name, &a_value) == 2) {
@@ -98,17 +99,16 @@ int compare(const char* a_path, const char* b_path, double tolerance) {
     }
     // The finite-difference check is itself rounding noise (~1e-10); it is checked on each
     // platform, not compared across them. The controller steps (5 steps of 20 Adam iterations)
-    // are reported, not bounded: Eigen's small products sum in an order that depends on the
-    // SIMD width (AVX2 4 lanes, NEON 2), and Adam's normalised step amplifies last-bit
-    // differences of near-zero gradient entries by up to lr / eps = 1e5 (measured 1.3e-12 in
-    // the forward-Jacobian path and 2.2e-10 in the reverse-mode path). Bounded: the network's
-    // outputs and Jacobians and the cost gradients.
+    // are bounded when both builds use -ffp-contract=off. With GCC's default contraction
+    // (-ffp-contract=fast) the x86 and aarch64 back ends fuse different a * b + c into FMAs,
+    // and Adam's normalised step amplifies the last-bit differences of near-zero gradient
+    // entries by up to lr / eps = 1e5 (measured 1.4e-12): those are printed.
     const std::string name(a_name);
     const bool check_line = name.find("gradient_check") != std::string::npos;
-    const bool reported = name.find(".step") != std::string::npos;
+    const bool step = name.find(".step") != std::string::npos;
     const double raw = std::fabs(a_value - b_value) / std::fmax(1.0, std::fabs(a_value));
-    if (reported) reported_worst = std::fmax(reported_worst, raw);
-    const double d = check_line || reported ? 0.0 : raw;
+    if (step) step_worst = std::fmax(step_worst, raw);
+    const double d = check_line || (step && !steps_bounded) ? 0.0 : raw;
     if (d > worst) {
       worst = d;
       worst_name = a_name;
@@ -116,15 +116,18 @@ int compare(const char* a_path, const char* b_path, double tolerance) {
     ++lines;
   }
   std::printf("%d values compared, largest relative difference %.3g (%s), tolerance %.3g; controller steps "
-              "(reported): %.3g\n",
-              lines, worst, worst_name.c_str(), tolerance, reported_worst);
+              "(%s): %.3g\n",
+              lines, worst, worst_name.c_str(), tolerance, steps_bounded ? "bounded" : "printed only", step_worst);
   return lines > 0 && worst <= tolerance ? 0 : 1;
 }
 
 int main(int argc, char** argv) {
-  if (argc == 5 && std::string(argv[1]) == "--compare") return compare(argv[2], argv[3], std::atof(argv[4]));
+  if ((argc == 5 || argc == 6) && std::string(argv[1]) == "--compare") {
+    const bool network_only = argc == 6 && std::string(argv[5]) == "network";
+    return compare(argv[2], argv[3], std::atof(argv[4]), !network_only);
+  }
   if (argc != 2) {
-    std::fprintf(stderr, "usage: %s MODELS_DIR | --compare A B TOLERANCE\n", argv[0]);
+    std::fprintf(stderr, "usage: %s MODELS_DIR | --compare A B TOLERANCE [all|network]\n", argv[0]);
     return 2;
   }
   const std::string dir = argv[1];

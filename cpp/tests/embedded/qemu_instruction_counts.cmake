@@ -1,0 +1,53 @@
+# ctest script: instructions executed on aarch64 by one controller step with 1 and 11 Adam
+# iterations, per model and scalar type, counted exactly under qemu-aarch64 from its execution
+# log (qemu_tb_count.awk; pinnpid_measured_step is built without sibling calls, so that its own
+# instructions bracket the step). Per iteration = (count(11) - count(1)) / 10, per step at 100
+# iterations = count(1) + 99 per iteration, as in instruction_counts.cmake (callgrind, x86). Prints
+# the table with the implied time on a 1.5 GHz Cortex-A72 at an assumed 1 instruction per cycle
+# (an estimate: the count is exact, the rate is not). Exits 77 without the cross toolchain or qemu.
+# -D: SOURCE_DIR, WORK_DIR, EIGEN_INCLUDE_DIR
+find_program(CROSS_CXX aarch64-linux-gnu-g++)
+find_program(QEMU qemu-aarch64)
+find_program(AWK awk)
+if(NOT CROSS_CXX OR NOT QEMU OR NOT AWK)
+  message("SKIP: needs aarch64-linux-gnu-g++, qemu-aarch64 and awk (Debian g++-aarch64-linux-gnu, qemu-user)")
+  cmake_language(EXIT 77)
+endif()
+execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/embedded/aarch64 -B ${WORK_DIR} -G Ninja
+                        -DCMAKE_TOOLCHAIN_FILE=${SOURCE_DIR}/cmake/toolchains/aarch64-linux-gnu.cmake
+                        -DPINNPID_SOURCE_DIR=${SOURCE_DIR} -DEIGEN_INCLUDE_DIR=${EIGEN_INCLUDE_DIR}
+                RESULT_VARIABLE rc OUTPUT_VARIABLE log ERROR_VARIABLE log)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "configuring the aarch64 build failed:\n${log}")
+endif()
+execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR} --target step_instructions
+                RESULT_VARIABLE rc OUTPUT_VARIABLE log ERROR_VARIABLE log)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "the aarch64 build failed:\n${log}")
+endif()
+function(count plant scalar iterations out)
+  execute_process(COMMAND ${QEMU} -L /usr/aarch64-linux-gnu -d in_asm,exec,nochain -D /dev/stdout
+                          ${WORK_DIR}/step_instructions ${SOURCE_DIR}/models ${plant} ${scalar} ${iterations}
+                  COMMAND ${AWK} -f ${SOURCE_DIR}/cpp/tests/embedded/qemu_tb_count.awk
+                  RESULT_VARIABLE rc OUTPUT_VARIABLE counted ERROR_VARIABLE err)
+  string(STRIP "${counted}" counted)
+  if(NOT rc EQUAL 0 OR NOT counted MATCHES "^[0-9]+$" OR counted EQUAL 0)
+    message(FATAL_ERROR "counting under qemu failed: ${plant} ${scalar} ${iterations}: '${counted}' ${err}")
+  endif()
+  set(${out} ${counted} PARENT_SCOPE)
+endfunction()
+message("aarch64 (qemu, exact counts; times estimated at 1 instruction per cycle)")
+message("model        scalar  instr/iteration  instr/step(100 it)  est. Cortex-A72 1.5 GHz")
+foreach(plant msd manipulator)
+  foreach(scalar float double)
+    count(${plant} ${scalar} 1 one)
+    count(${plant} ${scalar} 11 eleven)
+    math(EXPR per_iteration "(${eleven} - ${one}) / 10")
+    math(EXPR per_step "${one} + 99 * ${per_iteration}")
+    if(per_iteration LESS_EQUAL 0)
+      message(FATAL_ERROR "no instructions counted per iteration for ${plant} ${scalar}")
+    endif()
+    math(EXPR a72_us "${per_step} * 2 / 3000")
+    message("${plant}  ${scalar}  ${per_iteration}  ${per_step}  ${a72_us} us/step")
+  endforeach()
+endforeach()
