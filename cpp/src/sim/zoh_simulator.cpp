@@ -21,6 +21,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <exception>
 #include <limits>
@@ -156,14 +157,22 @@ class ZohSimulator::Impl {
   void* cvode_ = nullptr;
 };
 
+// CVodeGetReturnFlagName returns a string it allocated with malloc, for the caller to free
+// (SUNDIALS 6 and 7): found by LeakSanitizer.
+static std::string return_flag_name(int flag) {
+  char* name = CVodeGetReturnFlagName(flag);
+  const std::string copy = name ? name : "";
+  std::free(name);
+  return copy;
+}
+
 void ZohSimulator::Impl::check_setup(int flag, const char* call) const {
   if (flag < 0) {
-    const char* name = CVodeGetReturnFlagName(flag);
+    const std::string name = return_flag_name(flag);
     std::string message = std::string("ZohSimulator: ") + call + " failed with " +
-                          (name ? name : "an unknown flag");
+                          (name.empty() ? "an unknown flag" : name);
     if (!errors_.last_error.empty()) message += ": " + errors_.last_error;
-    throw SimulationError(SimulationError::Kind::kSolverFailure, message, name ? name : "",
-                          flag);
+    throw SimulationError(SimulationError::Kind::kSolverFailure, message, name, flag);
   }
 }
 
@@ -316,8 +325,8 @@ void ZohSimulator::Impl::throw_solver_failure(int flag, double t) {
   finish_segment();
   stats_.final_mode = mode_;
   if (callback_exception_) throw_callback_exception();
-  const char* name = CVodeGetReturnFlagName(flag);
-  const std::string flag_name = name ? name : "CV_UNRECOGNIZED_ERR";
+  const std::string name = return_flag_name(flag);
+  const std::string flag_name = name.empty() ? "CV_UNRECOGNIZED_ERR" : name;
   std::ostringstream message;
   message.precision(17);
   message << "ZohSimulator: CVODE failed with " << flag_name << " (" << flag << ") at t = " << t
