@@ -12,6 +12,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -65,13 +66,31 @@ class InputSequenceMpc {
 
   // One control step from the measured state x with reference columns 0..horizon.
   InputSequenceMpcResult step(const Eigen::VectorXd& x, const Eigen::MatrixXd& reference) {
-    const auto start = std::chrono::steady_clock::now();
-    x0_ = x;
-    reference_ = reference;
     // Warm start: shift by one interval, repeat the last input.
     for (int j = 0; j + 1 < settings_.horizon; ++j) {
       for (int i = 0; i < M; ++i) inputs_[static_cast<std::size_t>(j * M + i)] = inputs_[static_cast<std::size_t>((j + 1) * M + i)];
     }
+    return solve(x, reference);
+  }
+
+  // The open-loop problem from x, started from `initial` (horizon * m inputs) instead of the
+  // warm start; predicted_state() then holds the solution's trajectory.
+  InputSequenceMpcResult solve_from(const Eigen::VectorXd& x, const Eigen::MatrixXd& reference,
+                                    const std::vector<double>& initial) {
+    if (initial.size() != inputs_.size()) throw std::invalid_argument("solve_from: wrong number of initial inputs");
+    inputs_ = initial;
+    return solve(x, reference);
+  }
+
+  // State j = 0..horizon of the trajectory of the last solution.
+  Eigen::VectorXd predicted_state(int j) const { return states_.at(static_cast<std::size_t>(j)).template cast<double>(); }
+  const std::vector<double>& inputs() const noexcept { return inputs_; }
+
+ private:
+  InputSequenceMpcResult solve(const Eigen::VectorXd& x, const Eigen::MatrixXd& reference) {
+    const auto start = std::chrono::steady_clock::now();
+    x0_ = x;
+    reference_ = reference;
     Ipopt::SmartPtr<Problem> problem = new Problem(*this);
     const Ipopt::ApplicationReturnStatus status = app_->OptimizeTNLP(problem);
     InputSequenceMpcResult result;
@@ -96,6 +115,7 @@ class InputSequenceMpc {
     return result;
   }
 
+ public:
   // The (P3) cost of an input sequence (horizon * m values, input j at [j m, (j+1) m)), and its
   // gradient by the adjoint sweep when `gradient` is not null.
   double cost(const double* u, double* gradient) {

@@ -22,3 +22,7 @@ target_link_libraries(pinnpid_scenario_timing_tests PRIVATE pinnpid::pinnpid pin
                       pinnpid_scenarios)
 gtest_discover_tests(pinnpid_scenario_timing_tests DISCOVERY_TIMEOUT 60
                      PROPERTIES TIMEOUT 600 LABELS timing RUN_SERIAL TRUE)
+
+# Whether the issue's servo target is reachable at all (open-loop optimum on the exact model).
+pinnpid_add_gtest(pinnpid_servo_feasibility_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/servo_feasibility_test.cpp
+                  LIBS pinnpid_scenarios)
