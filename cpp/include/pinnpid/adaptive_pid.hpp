@@ -134,13 +134,23 @@ class AdaptivePid {
     result_.gains = last_good_gains_;
   }
 
-  // Setup-time warm-up: one timed step at (measured, reference), then reset(). It touches every
-  // buffer and seeds the iteration-time estimates of the budget (reset() keeps them), so that
-  // the first real step is not the one that learns how long an iteration takes. Call it before
-  // the loop starts (it takes one budget).
+  // Setup-time warm-up: timed steps at (measured, reference), then reset(). They touch every
+  // buffer and seed the iteration-time estimates of the budget (reset() keeps them), so that
+  // the first real step is not the one that learns how long an iteration takes. The budget
+  // does not stop them: 3 steps of up to 9 iterations, so that the estimates hold warm samples
+  // only (a cold first iteration, slowed by page faults and cache misses, can be several times
+  // a warm one; as the only sample it would refuse every iteration of a small budget). The
+  // interrupt reserve starts at zero. Call it before the loop starts; with the clock unset or
+  // in deterministic mode it only warms up.
   template <typename Derived>
   void calibrate(const State& measured, const Eigen::MatrixBase<Derived>& reference) noexcept {
-    step(measured, reference);
+    const int iterations = settings_.max_iterations;
+    settings_.max_iterations = iterations < kCalibrationIterations ? iterations : kCalibrationIterations;
+    calibrating_ = true;
+    for (int k = 0; k < kCalibrationSteps; ++k) step(measured, reference);
+    calibrating_ = false;
+    settings_.max_iterations = iterations;
+    interference_ns_ = 0;
     reset();
   }
 
@@ -516,8 +526,13 @@ class AdaptivePid {
         const std::int64_t typical = iteration_estimate + final_estimate;
         const std::int64_t interference = interference_ns_ < typical ? interference_ns_ : typical;
         const double need = grow * static_cast<double>(typical) + static_cast<double>(interference);
-        if (static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
+        if (!calibrating_ && static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
           out.termination = Termination::kBudgetExhausted;
+          // Not even one iteration admitted: the estimates may be stale (measured in a slower
+          // moment) and are refreshed only by running iterations. Shrink them by 1/8 per such
+          // step, so that one iteration runs again within a few steps and measures the truth;
+          // where it really does not fit, that probe overruns by at most one iteration.
+          if (iteration == 0) shrink_estimates();
           break;
         }
       }
@@ -601,6 +616,12 @@ class AdaptivePid {
     for (int j = 0; j < MaxHorizon; ++j) out.predicted_inputs.col(j) = input_previous_;
   }
 
+  void shrink_estimates() noexcept {
+    for (std::int64_t& value : iteration_ns_) value -= value / 8;
+    for (std::int64_t& value : final_ns_) value -= value / 8;
+    interference_ns_ -= interference_ns_ / 8;
+  }
+
   // Records a duration, and the interference reserve: the largest recent excess of a duration
   // over its median (an interrupt or timer tick landing in it; on this project's test machine,
   // 20-80 us every 4 ms). A multiplicative margin cannot cover such an additive delay when an
@@ -660,6 +681,9 @@ class AdaptivePid {
   std::array<std::int64_t, 8> iteration_ns_{};
   std::array<std::int64_t, 8> final_ns_{};
   std::int64_t interference_ns_ = 0;
+  bool calibrating_ = false;
+  static constexpr int kCalibrationSteps = 3;
+  static constexpr int kCalibrationIterations = 9;
   int iteration_slot_ = 0;
   int final_slot_ = 0;
   bool final_measured_ = false;

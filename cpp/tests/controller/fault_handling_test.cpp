@@ -2,6 +2,7 @@
 // inside U, settings errors, determinism, the injected clock, anti-windup, the constraint.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -327,6 +328,29 @@ TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
   std::printf("iterations per step after the preempted one:");
   for (std::size_t k = 1; k < counts.size(); ++k) std::printf(" %d", counts[k]);
   std::printf("\n");
+}
+
+// A stale estimate (the only sample is a 10 ms first iteration, as a cold start or a stall can
+// give) refuses every iteration of a 2 ms budget, and only iterations refresh it: each refused
+// step shrinks it by 1/8, so an iteration runs again within ~13 steps and the count recovers.
+TEST(AdaptivePidBudget, AStaleEstimateIsShrunkUntilAnIterationRefreshesIt) {
+  const SlowManipulator model{&manipulator_model().net};
+  const auto settings = simulated_clock_settings();
+  pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
+  evaluations = 0;
+  spike_at = 2;  // in the first iteration (evaluation 1 is the first step's e_deri_0 evaluation)
+  std::vector<int> counts;
+  for (int k = 0; k < 30; ++k) {
+    counts.push_back(controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero()).iterations);
+  }
+  spike_at = -1;
+  std::printf("iterations per step after a 10 ms first iteration:");
+  for (int c : counts) std::printf(" %d", c);
+  std::printf("\n");
+  EXPECT_EQ(counts[1], 0);  // the stale estimate refuses
+  EXPECT_EQ(counts.back(), 19);
+  const auto first_refresh = std::find_if(counts.begin() + 1, counts.end(), [](int c) { return c > 0; });
+  EXPECT_LE(first_refresh - counts.begin(), 15);
 }
 
 TEST(AdaptivePidAntiWindup, SaturatedInputStopsTheIntegrator) {
