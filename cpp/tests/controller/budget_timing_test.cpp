@@ -4,7 +4,6 @@
 // shared 2-core machine, not for the optimiser. Where the budget binds (1 ms), it must also be
 // used (median >= 0.5 B, >= 450 steps stopped by it), so that stopping early cannot pass.
 #include <gtest/gtest.h>
-#include <sys/mman.h>
 #include <time.h>
 
 #include <algorithm>
@@ -13,20 +12,9 @@
 #include <vector>
 
 #include "controller_test_support.hpp"
+#include "support/locked_memory.hpp"
 
 namespace {
-
-// Memory locked where the process may (root or CAP_IPC_LOCK), so that page faults do not land
-// in the measurement. Not SCHED_FIFO: a busy real-time task here is throttled by the kernel's
-// RT bandwidth limit (sched_rt_runtime_us), measured as 50-60 ms stalls once a second.
-class LockedMemoryEnvironment : public ::testing::Environment {
- public:
-  void SetUp() override {
-    const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
-    std::printf("timing tests run with memory %s\n", locked ? "locked" : "not locked");
-  }
-};
-const auto* const locked_memory_environment = ::testing::AddGlobalTestEnvironment(new LockedMemoryEnvironment);
 
 struct Timing {
   double median_us, p99_us, max_us;

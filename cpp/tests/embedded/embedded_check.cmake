@@ -3,23 +3,8 @@
 # the x86 build's (HOST_CHECK, HOST_CHECK_NO_CONTRACTION) within 1e-12 (relative to
 # max(1, |value|)). Exits 77 (ctest: skipped) without the cross toolchain or qemu.
 # -D: SOURCE_DIR, WORK_DIR, HOST_CHECK, HOST_CHECK_NO_CONTRACTION, EIGEN_INCLUDE_DIR
-find_program(CROSS_CXX aarch64-linux-gnu-g++)
-find_program(QEMU qemu-aarch64)
-if(NOT CROSS_CXX OR NOT QEMU)
-  message("SKIP: needs aarch64-linux-gnu-g++ and qemu-aarch64 (Debian g++-aarch64-linux-gnu, qemu-user; tools/setup.sh installs them)")
-  cmake_language(EXIT 77)
-endif()
-execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/embedded/aarch64 -B ${WORK_DIR} -G Ninja
-                        -DCMAKE_TOOLCHAIN_FILE=${SOURCE_DIR}/cmake/toolchains/aarch64-linux-gnu.cmake
-                        -DPINNPID_SOURCE_DIR=${SOURCE_DIR} -DEIGEN_INCLUDE_DIR=${EIGEN_INCLUDE_DIR}
-                RESULT_VARIABLE rc OUTPUT_VARIABLE log ERROR_VARIABLE log)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "configuring the aarch64 build failed:\n${log}")
-endif()
-execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR} RESULT_VARIABLE rc OUTPUT_VARIABLE log ERROR_VARIABLE log)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the aarch64 build failed:\n${log}")
-endif()
+include(${CMAKE_CURRENT_LIST_DIR}/aarch64_build.cmake)
+pinnpid_build_aarch64(core_check core_check_no_contraction)
 # Each pair (default flags; -ffp-contract=off on both sides) runs on both machines and is
 # compared: the default pair on the network, Jacobians and gradients (controller steps printed),
 # the pair without contraction on everything, controller steps included.

@@ -6,25 +6,13 @@
 # the table with the implied time on a 1.5 GHz Cortex-A72 at an assumed 1 instruction per cycle
 # (an estimate: the count is exact, the rate is not). Exits 77 without the cross toolchain or qemu.
 # -D: SOURCE_DIR, WORK_DIR, EIGEN_INCLUDE_DIR
-find_program(CROSS_CXX aarch64-linux-gnu-g++)
-find_program(QEMU qemu-aarch64)
+include(${CMAKE_CURRENT_LIST_DIR}/aarch64_build.cmake)
 find_program(AWK awk)
-if(NOT CROSS_CXX OR NOT QEMU OR NOT AWK)
-  message("SKIP: needs aarch64-linux-gnu-g++, qemu-aarch64 and awk (Debian g++-aarch64-linux-gnu, qemu-user)")
+if(NOT AWK)
+  message("SKIP: needs awk")
   cmake_language(EXIT 77)
 endif()
-execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/embedded/aarch64 -B ${WORK_DIR} -G Ninja
-                        -DCMAKE_TOOLCHAIN_FILE=${SOURCE_DIR}/cmake/toolchains/aarch64-linux-gnu.cmake
-                        -DPINNPID_SOURCE_DIR=${SOURCE_DIR} -DEIGEN_INCLUDE_DIR=${EIGEN_INCLUDE_DIR}
-                RESULT_VARIABLE rc OUTPUT_VARIABLE log ERROR_VARIABLE log)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "configuring the aarch64 build failed:\n${log}")
-endif()
-execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR} --target step_instructions
-                RESULT_VARIABLE rc OUTPUT_VARIABLE log ERROR_VARIABLE log)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "the aarch64 build failed:\n${log}")
-endif()
+pinnpid_build_aarch64(step_instructions)
 function(count plant scalar iterations out)
   execute_process(COMMAND ${QEMU} -L /usr/aarch64-linux-gnu -d in_asm,exec,nochain -D /dev/stdout
                           ${WORK_DIR}/step_instructions ${SOURCE_DIR}/models ${plant} ${scalar} ${iterations}

@@ -7,7 +7,6 @@
 // host: single 1-4 ms stalls, several a second on the 2-core test machine): for such a step the
 // bound applies to the thread CPU time it used, as in the controller's timing tests.
 #include <gtest/gtest.h>
-#include <sys/mman.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -15,19 +14,12 @@
 #include <vector>
 
 #include "closed_loop.hpp"
+#include "support/locked_memory.hpp"
 
 namespace {
 
 using namespace pinnpid::scenarios;
 
-class LockedMemoryEnvironment : public ::testing::Environment {
- public:
-  void SetUp() override {
-    const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
-    std::printf("scenario timing tests run with memory %s\n", locked ? "locked" : "not locked");
-  }
-};
-const auto* const locked_memory_environment = ::testing::AddGlobalTestEnvironment(new LockedMemoryEnvironment);
 
 double sorted_at(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
