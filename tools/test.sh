@@ -5,8 +5,7 @@
 #   tools/test.sh [ctest args...]     the suite in build/
 #   tools/test.sh --sanitize [...]    the C++ suite built with AddressSanitizer and
 #                                     UndefinedBehaviorSanitizer in build-sanitize/ (no Python
-#                                     module, no benchmarks; the timing tests are left out,
-#                                     since sanitized code is several times slower)
+#                                     module, no benchmarks; what is left out and why: below)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 JOBS="${PINNPID_JOBS:-$(nproc 2>/dev/null || echo 2)}"
@@ -22,7 +21,11 @@ if [[ "${1:-}" == "--sanitize" ]]; then
   # halt_on_error: any report fails the test. Leak checking stays on.
   export ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_stack_use_after_return=1"
   export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
-  exec ctest --test-dir "$SAN" --output-on-failure -j "$JOBS" -LE timing -E "WeightFileFuzzer|consumer_project" "$@"
+  # Left out: the timing tests (sanitized code is several times slower), the fuzzer and the
+  # installed-package test (they build their own binaries), and the instruction counts
+  # (valgrind cannot run ASan binaries; the qemu count builds its own).
+  exec ctest --test-dir "$SAN" --output-on-failure -j "$JOBS" -LE timing \
+    -E "WeightFileFuzzer|consumer_project|InstructionCounts" "$@"
 fi
 "$ROOT/tools/setup.sh"
 exec ctest --test-dir "$ROOT/build" --output-on-failure -j "$JOBS" "$@"
