@@ -44,20 +44,14 @@ from typing import Any, Callable, Optional  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
+from pinnpid_reference.paper_settings import PAPER_SETTINGS  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "manipulator.pinn"
 # The paper's manipulator settings, as in cpp/bench/bench_controller.cpp.
 SETTINGS: dict[str, Any] = {
-    "horizon": 20,
-    "state_weight": [100.0, 100.0, 0.01, 0.01],
-    "terminal_weight": [100.0, 100.0, 0.01, 0.01],
-    "input_weight": [0.01, 0.01],
-    "input_lower": [-0.48, -0.48],
-    "input_upper": [0.48, 0.48],
-    "gain_lower": [0.0, 0.0, -3.0, -3.0, 0.0, 0.0],
-    "gain_upper": [3.0] * 6,
-    "deterministic": True,
-    "gain_tolerance": 0.0,
+    "horizon": 20, **PAPER_SETTINGS["manipulator"], "deterministic": True, "gain_tolerance": 0.0,
 }
 STATE = np.array([-2.0, 1.5, 0.0, 0.0])    # bench_controller.cpp's start of the regulation run
 REFERENCE = np.zeros(4)
@@ -289,7 +283,6 @@ def main(argv: Optional[list[str]] = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.set_num_interop_threads(1)
-    sys.path.insert(0, str(ROOT / "python"))
     repeat = 3 if args.quick else 7
     results = Results()
     results.values.update({"model": MODEL.name, "horizon": SETTINGS["horizon"], "gain_schedule": "per_step",

@@ -31,6 +31,7 @@ import torch
 
 from conftest import SOURCE_DIR
 from pinnpid_reference import ReferenceController, relative_error
+from pinnpid_reference.paper_settings import PAPER_SETTINGS
 
 pinnpid = pytest.importorskip("pinnpid", reason="the pinnpid module is not built (build/python)")
 if not hasattr(pinnpid, "AdaptivePid"):
@@ -40,27 +41,8 @@ torch.set_num_threads(1)
 
 CASES = 50
 TOLERANCE = 1e-9
-MODELS = {
-    # The paper's settings (bench_controller.cpp, the scenario runner).
-    "manipulator": {
-        "state_weight": [100.0, 100.0, 0.01, 0.01],
-        "terminal_weight": [100.0, 100.0, 0.01, 0.01],
-        "input_weight": [0.01, 0.01],
-        "input_lower": [-0.48, -0.48],
-        "input_upper": [0.48, 0.48],
-        "gain_lower": [0.0, 0.0, -3.0, -3.0, 0.0, 0.0],
-        "gain_upper": [3.0] * 6,
-    },
-    "msd": {
-        "state_weight": [1000.0, 1.0],
-        "terminal_weight": [1000.0, 1.0],
-        "input_weight": [0.01],
-        "input_lower": [-1.0],
-        "input_upper": [1.0],
-        "gain_lower": [0.0] * 3,
-        "gain_upper": [5.0] * 3,
-    },
-}
+# The paper's settings (bench_controller.cpp, the scenario runner).
+MODELS = PAPER_SETTINGS
 DETERMINISTIC = {"deterministic": True, "gain_tolerance": 0.0}
 
 

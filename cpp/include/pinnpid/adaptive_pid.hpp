@@ -30,6 +30,7 @@
 #include <Eigen/Core>
 
 #include "pinnpid/adaptive_pid_settings.hpp"
+#include "pinnpid/detail/duration_history.hpp"
 #include "pinnpid/detail/horizon_problem.hpp"
 #include "pinnpid/detail/input_saturation.hpp"
 #include "pinnpid/gain_constraint.hpp"
@@ -487,23 +488,6 @@ class AdaptivePid {
     return change;
   }
 
-  // The median of the recorded durations (zeros are slots not yet filled). A median, not a
-  // maximum: one preempted iteration must not inflate the estimate, or the budget check would
-  // refuse every iteration from then on and the estimate would never be refreshed.
-  static std::int64_t recent_median(const std::array<std::int64_t, 8>& history) noexcept {
-    std::array<std::int64_t, 8> sorted{};
-    int count = 0;
-    for (std::int64_t value : history) {
-      if (value <= 0) continue;
-      int i = count++;
-      for (; i > 0 && sorted[static_cast<std::size_t>(i - 1)] > value; --i) {
-        sorted[static_cast<std::size_t>(i)] = sorted[static_cast<std::size_t>(i - 1)];
-      }
-      sorted[static_cast<std::size_t>(i)] = value;
-    }
-    return count == 0 ? 0 : sorted[static_cast<std::size_t>(count / 2)];
-  }
-
   void optimise(StepResult& out, std::int64_t start_ns, bool timed) noexcept {
     warm_start();
     const int count = problem_.parameters();
@@ -521,8 +505,8 @@ class AdaptivePid {
         before = settings_.clock.now();
         // The final evaluation (forward only) costs less than an iteration; until it has been
         // measured once, an iteration's estimate stands in for it.
-        const std::int64_t iteration_estimate = recent_median(iteration_ns_);
-        const std::int64_t final_estimate = final_measured_ ? recent_median(final_ns_) : iteration_estimate;
+        const std::int64_t iteration_estimate = iteration_ns_.median();
+        const std::int64_t final_estimate = final_measured_ ? final_ns_.median() : iteration_estimate;
         const std::int64_t typical = iteration_estimate + final_estimate;
         const std::int64_t interference = interference_ns_ < typical ? interference_ns_ : typical;
         const double need = grow * static_cast<double>(typical) + static_cast<double>(interference);
@@ -542,7 +526,7 @@ class AdaptivePid {
         break;
       }
       const Scalar change = adam_update();
-      if (timed) record(iteration_ns_, iteration_slot_, settings_.clock.now() - before);
+      if (timed) record(iteration_ns_, final_ns_, settings_.clock.now() - before);
       if (change < settings_.gain_tolerance) {
         ++iteration;
         out.termination = Termination::kConverged;
@@ -558,7 +542,7 @@ class AdaptivePid {
     InputVector output;
     problem_.pid_output(problem_.gains_of(parameters_.data(), 0), problem_.initial_error_vector(), output);
     if (timed) {
-      record(final_ns_, final_slot_, settings_.clock.now() - before_final);
+      record(final_ns_, iteration_ns_, settings_.clock.now() - before_final);
       final_measured_ = true;
     }
     bool prediction_finite = std::isfinite(static_cast<double>(c)) && output.allFinite();
@@ -617,8 +601,8 @@ class AdaptivePid {
   }
 
   void shrink_estimates() noexcept {
-    for (std::int64_t& value : iteration_ns_) value -= value / 8;
-    for (std::int64_t& value : final_ns_) value -= value / 8;
+    iteration_ns_.shrink();
+    final_ns_.shrink();
     interference_ns_ -= interference_ns_ / 8;
   }
 
@@ -629,17 +613,14 @@ class AdaptivePid {
   // time, so that it spans several tick periods; it is capped at the typical iteration plus
   // final evaluation where it is used, so that one preempted iteration can cost a few later
   // iterations but never starve the optimiser.
-  void record(std::array<std::int64_t, 8>& history, int& slot, std::int64_t value) noexcept {
-    const bool iteration = &history == &iteration_ns_;
-    const std::int64_t median = recent_median(history);
-    const std::int64_t other = recent_median(iteration ? final_ns_ : iteration_ns_);
+  void record(detail::DurationHistory& history, const detail::DurationHistory& other, std::int64_t value) noexcept {
+    const std::int64_t median = history.median();
     const std::int64_t forgotten = interference_ns_ - value / 128;
     interference_ns_ = forgotten > 0 ? forgotten : 0;
     if (median > 0 && value - median > interference_ns_) interference_ns_ = value - median;
-    const std::int64_t cap = median + (other > 0 ? other : median);
+    const std::int64_t cap = median + (other.median() > 0 ? other.median() : median);
     if (interference_ns_ > cap) interference_ns_ = cap;
-    history[static_cast<std::size_t>(slot)] = value;
-    slot = (slot + 1) % 8;
+    history.add(value);
   }
 
   const StepResult& finish(StepResult& out, std::int64_t start_ns, bool timed) noexcept {
@@ -678,14 +659,12 @@ class AdaptivePid {
   ParameterVector moment1_;
   ParameterVector moment2_;
   int adam_step_ = 0;
-  std::array<std::int64_t, 8> iteration_ns_{};
-  std::array<std::int64_t, 8> final_ns_{};
+  detail::DurationHistory iteration_ns_;
+  detail::DurationHistory final_ns_;
   std::int64_t interference_ns_ = 0;
   bool calibrating_ = false;
   static constexpr int kCalibrationSteps = 3;
   static constexpr int kCalibrationIterations = 9;
-  int iteration_slot_ = 0;
-  int final_slot_ = 0;
   bool final_measured_ = false;
 
   StepResult result_;

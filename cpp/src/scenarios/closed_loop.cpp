@@ -193,13 +193,13 @@ double thread_cpu_us() {
   return 1e6 * static_cast<double>(ts.tv_sec) + 1e-3 * static_cast<double>(ts.tv_nsec);
 }
 
+}  // namespace
+
 double percentile(std::vector<double> values, double q) {
   if (values.empty()) return kNaN;
   std::sort(values.begin(), values.end());
   return values[static_cast<std::size_t>(q * static_cast<double>(values.size() - 1))];
 }
-
-}  // namespace
 
 Fault parse_fault(const std::string& text) {
   const auto at = text.find('@');

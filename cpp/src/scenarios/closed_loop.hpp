@@ -119,6 +119,10 @@ RunResult run_scenario(const Scenario& scenario, const RunOptions& options);
 
 RunMetrics compute_metrics(const Scenario& scenario, const std::vector<TrajectoryRow>& rows);
 
+// The q-quantile (0..1) of `values` as the metrics take it: the sorted value at floor(q (n - 1));
+// NaN for none.
+double percentile(std::vector<double> values, double q);
+
 // The frozen-gain analysis of one gain vector [Kp, Ki, Kd] on M s^2 + D s + K.
 struct FrozenLoop {
   double stability_margin;  // signed distance of the Nyquist curve to -1 (negative: unstable)

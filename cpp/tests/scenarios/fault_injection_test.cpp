@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <string>
 
 #include "closed_loop.hpp"
 
@@ -28,19 +29,25 @@ FaultMetrics run_with(const std::string& scenario, const std::string& fault) {
   return f;
 }
 
+// Steps in the fault window that ended with `status` (0 where none did).
+int steps_with(const FaultMetrics& f, const std::string& status) {
+  const auto found = f.statuses.find(status);
+  return found == f.statuses.end() ? 0 : found->second;
+}
+
 constexpr double kRecoveryBound = 5.0;  // s, documented in the README
 
 TEST(FaultInjection, SensorDropoutHoldsTheInputAndRecovers) {
   const FaultMetrics f = run_with("manipulator-regulation", "dropout@2+5");
   EXPECT_TRUE(f.inputs_admissible);
-  EXPECT_EQ(f.statuses.at("non_finite_measurement"), 5);
+  EXPECT_EQ(steps_with(f, "non_finite_measurement"), 5);
   EXPECT_LE(f.recovery_s, kRecoveryBound);
 }
 
 TEST(FaultInjection, StuckSensorIsFlaggedAndRecovers) {
   const FaultMetrics f = run_with("manipulator-regulation", "stuck@2+5");
   EXPECT_TRUE(f.inputs_admissible);
-  EXPECT_GE(f.statuses.count("inconsistent_measurement") ? f.statuses.at("inconsistent_measurement") : 0, 3);
+  EXPECT_GE(steps_with(f, "inconsistent_measurement"), 3);
   EXPECT_LE(f.recovery_s, kRecoveryBound);
 }
 
@@ -54,7 +61,7 @@ TEST(FaultInjection, NoiseSpikesAreFlaggedAndRecovered) {
 TEST(FaultInjection, HalfRangeActuatorIsFlaggedAndRecovered) {
   const FaultMetrics f = run_with("manipulator-regulation", "actuator-half@1+10");
   EXPECT_TRUE(f.inputs_admissible);
-  EXPECT_GE(f.statuses.count("inconsistent_measurement") ? f.statuses.at("inconsistent_measurement") : 0, 5);
+  EXPECT_GE(steps_with(f, "inconsistent_measurement"), 5);
   EXPECT_LE(f.recovery_s, kRecoveryBound);
 }
 
@@ -70,7 +77,7 @@ TEST(FaultInjection, PayloadChangeIsAbsorbed) {
 TEST(FaultInjection, BudgetCutToTenPercentKeepsTracking) {
   const FaultMetrics f = run_with("manipulator-regulation", "budget-cut@1+10");
   EXPECT_TRUE(f.inputs_admissible);
-  EXPECT_EQ(f.statuses.at("iteration_limit"), 10);  // 10 iterations instead of 100
+  EXPECT_EQ(steps_with(f, "iteration_limit"), 10);  // 10 iterations instead of 100
   EXPECT_LE(f.recovery_s, kRecoveryBound);
 }
 

@@ -8,7 +8,6 @@
 // bound applies to the thread CPU time it used, as in the controller's timing tests.
 #include <gtest/gtest.h>
 
-#include <algorithm>
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -20,11 +19,6 @@ namespace {
 
 using namespace pinnpid::scenarios;
 
-
-double sorted_at(std::vector<double> v, double q) {
-  std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
-}
 
 void check_budget(double budget_us) {
   for (const Scenario& scenario : all_scenarios()) {
@@ -41,7 +35,7 @@ void check_budget(double budget_us) {
       stalled += not_running;
       bounded.push_back(not_running ? row.cpu_us : row.compute_us);
     }
-    const double p99 = sorted_at(bounded, 0.99), max = sorted_at(bounded, 1.0);
+    const double p99 = percentile(bounded, 0.99), max = percentile(bounded, 1.0);
     const RunMetrics& m = r.metrics;
     std::printf("%s, budget %.0f us, %zu steps: wall p99 %.3f B, max %.3f B; thread CPU p99 %.3f B, max %.3f B; "
                 "%d steps not running > 0.5 B (bounded by CPU time): p99 %.3f B, max %.3f B\n",
