@@ -79,6 +79,9 @@ class AdaptivePid {
     StepStatus status = StepStatus::kInvalidSettings;
     Termination termination = Termination::kSkipped;
     std::uint32_t faults = 0;  // status_bit() of every condition that applied
+    // The output disturbance d of the state estimator after this step (zero without it); the
+    // estimated state is predicted_states.col(0).
+    State disturbance = State::Zero();
 
     bool has(StepStatus s) const noexcept { return (faults & status_bit(s)) != 0; }
   };
@@ -116,6 +119,9 @@ class AdaptivePid {
     gap_ = 1;
     x_previous_.setZero();
     r_previous_.setZero();
+    estimate_.setZero();
+    disturbance_.setZero();
+    disturbance_next_.setZero();
     integral_.setZero();
     last_reference_.setZero();
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
@@ -187,10 +193,13 @@ class AdaptivePid {
       return finish(out, start_ns, timed);
     }
     if (!load_reference(measured, reference)) out.faults |= status_bit(StepStatus::kNonFiniteReference);
-    if (!consistent(measured)) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
-    prepare_initial_conditions(measured);
+    const bool predicted = predict();
+    if (predicted && !consistent(measured)) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
+    estimate(measured, predicted);
+    out.disturbance = disturbance_next_;
+    prepare_initial_conditions(estimate_);
 
-    if (!in_domain(measured)) {
+    if (!in_domain(measured) || !in_domain(estimate_)) {
       out.faults |= status_bit(StepStatus::kMeasurementOutOfDomain);
       apply_fallback(out);
       return finish(out, start_ns, timed);
@@ -219,7 +228,8 @@ class AdaptivePid {
 
   // The horizon cost at `parameters` (parameter_count() entries) for the measured state and
   // reference as step() would see them now, without changing the controller; also its
-  // gradient when `gradient` is not null. The barrier uses rho. For tests and analysis.
+  // gradient when `gradient` is not null. The barrier uses rho. For tests and analysis. The
+  // state estimator is not applied: `measured` is taken as the state.
   template <typename Derived>
   Scalar cost(const State& measured, const Eigen::MatrixBase<Derived>& reference, const Scalar* parameters,
               Scalar* gradient = nullptr, double rho = 1.0) noexcept {
@@ -285,6 +295,11 @@ class AdaptivePid {
     if (!(s.domain_margin >= Scalar(0))) return "domain_margin must be non-negative";
     if (!(s.innovation_limit >= Scalar(0))) return "innovation_limit must be non-negative";
     if (!(s.integral_limit > Scalar(0))) return "integral_limit must be positive";
+    if (!((s.estimator.state_gain.array() >= Scalar(0)).all() && (s.estimator.state_gain.array() <= Scalar(1)).all() &&
+          (s.estimator.disturbance_gain.array() >= Scalar(0)).all() &&
+          (s.estimator.disturbance_gain.array() <= Scalar(1)).all())) {
+      return "the estimator's state_gain and disturbance_gain must lie in [0, 1]";
+    }
     if (Constraint::kActive) {
       if (!(s.barrier.rho_start > 0.0 && s.barrier.rho_end > 0.0) || s.barrier.iterations < 0) {
         return "the barrier needs rho_start, rho_end > 0 and iterations >= 0";
@@ -362,22 +377,57 @@ class AdaptivePid {
     return false;
   }
 
-  // Whether `measured` agrees with the model's prediction from the previous measurement and the
-  // input applied since (checked only right after a normal step: not across a gap).
-  bool consistent(const State& measured) noexcept {
-    if (!has_previous_ || gap_ != 1 || !(settings_.innovation_limit > Scalar(0))) return true;
+  // The model's prediction of this measurement, phi(dT, x, u) from the previous step's state
+  // (the measurement, or the estimate) with the input applied since, into prediction_: only
+  // right after a normal step (not across a gap), and only when the measurement check or the
+  // estimator needs it. Returns whether it predicted.
+  bool predict() noexcept {
+    if (!has_previous_ || gap_ != 1) return false;
+    if (!(settings_.innovation_limit > Scalar(0)) && !settings_.estimator.enabled) return false;
     typename Model::Input z;
-    typename Model::Output y;
     z(0) = settings_.dt;
     z.template segment<kStateSize>(1) = x_previous_;
     z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
-    model_->forward(z, y, workspace_);
+    model_->forward(z, prediction_, workspace_);
+    return true;
+  }
+
+  // Whether `measured` agrees with prediction_ (plus the estimated output disturbance).
+  bool consistent(const State& measured) const noexcept {
+    if (!(settings_.innovation_limit > Scalar(0))) return true;
     for (int i = 0; i < kStateSize; ++i) {
       const Scalar width = settings_.state_domain.upper(i) - settings_.state_domain.lower(i);
       if (!std::isfinite(static_cast<double>(width))) continue;
-      if (!(std::fabs(measured(i) - y(i)) <= settings_.innovation_limit * width)) return false;
+      const Scalar innovation = measured(i) - prediction_(i) - disturbance_(i);
+      if (!(std::fabs(innovation) <= settings_.innovation_limit * width)) return false;
     }
     return true;
+  }
+
+  // The state the step acts on (estimate_) and the disturbance it commits (disturbance_next_),
+  // then the reference shifted by -d (StateEstimatorSettings). Without the estimator: the
+  // measurement, and no shift.
+  void estimate(const State& measured, bool predicted) noexcept {
+    const auto& e = settings_.estimator;
+    if (!e.enabled) {
+      estimate_ = measured;
+      return;
+    }
+    if (predicted) {
+      const State innovation = measured - prediction_ - disturbance_;
+      estimate_ = prediction_ + e.state_gain.cwiseProduct(innovation);
+      disturbance_next_ = disturbance_ + e.disturbance_gain.cwiseProduct(innovation);
+    } else {
+      estimate_ = measured - disturbance_;
+      disturbance_next_ = disturbance_;
+    }
+    if (!estimate_.allFinite() || !disturbance_next_.allFinite()) {
+      // A model that overflowed: restart the observer at the measurement.
+      estimate_ = measured;
+      disturbance_next_.setZero();
+    }
+    auto& columns = problem_.reference();
+    for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_next_;
   }
 
   bool in_domain(const State& x) const noexcept {
@@ -584,7 +634,8 @@ class AdaptivePid {
     out.gains = last_good_gains_;
     x_previous_ = problem_.initial_state();
     r_previous_ = problem_.reference().col(0);
-    last_reference_ = r_previous_;
+    last_reference_ = r_previous_ + disturbance_next_;  // as given, for load_reference()
+    disturbance_ = disturbance_next_;
     has_reference_ = true;
     integral_ = problem_.initial_integral();
     input_previous_ = out.input;
@@ -647,6 +698,13 @@ class AdaptivePid {
   State r_previous_ = State::Zero();
   State integral_ = State::Zero();
   State last_reference_ = State::Zero();
+  // The estimator (StateEstimatorSettings): the model's prediction of this step's measurement,
+  // the state this step acts on, the output disturbance committed by the last step and the
+  // one this step commits.
+  typename Model::Output prediction_ = Model::Output::Zero();
+  State estimate_ = State::Zero();
+  State disturbance_ = State::Zero();
+  State disturbance_next_ = State::Zero();
   InputVector input_previous_ = InputVector::Zero();
   InputVector output_previous_ = InputVector::Zero();
   GainVector last_good_gains_;

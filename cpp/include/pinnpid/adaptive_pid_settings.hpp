@@ -99,6 +99,26 @@ struct BarrierSettings {
   int iterations = 100;  // 0: max_iterations
 };
 
+// A constant-gain observer on the model with an output disturbance d (y = x + d), the
+// estimator of offset-free MPC. Off by default: the paper's controller acts on the raw
+// measurement y. On, each step computes, from the previous estimate and the input applied since,
+//   x_pred = phi(dT, x_hat, u_prev),   innovation = y - x_pred - d,
+//   x_hat  = x_pred + state_gain .* innovation,   d = d + disturbance_gain .* innovation,
+// and optimises from x_hat towards the reference shifted by -d (the predicted output x + d
+// tracks x_ref); the PID law, its integral and derivative act on that output error too.
+// state_gain < 1 averages sensor noise through the model instead of feeding it to the PID law;
+// disturbance_gain > 0 integrates what the model gets wrong (a steady model bias, a load), so
+// that the loop is offset-free where the model is not. state_gain = 1 with disturbance_gain =
+// 0 is the raw measurement. The first step, and the first after a non-finite measurement,
+// start from x_hat = y - d. Gains must lie in [0, 1].
+template <typename Scalar, int N>
+struct StateEstimatorSettings {
+  using StateVector = Eigen::Matrix<Scalar, N, 1>;
+  bool enabled = false;
+  StateVector state_gain = StateVector::Ones();
+  StateVector disturbance_gain = StateVector::Zero();
+};
+
 template <typename Scalar, int N, int M>
 struct AdaptivePidSettings {
   static constexpr int kStateSize = N;
@@ -151,6 +171,8 @@ struct AdaptivePidSettings {
   // with the applied input) flags kInconsistentMeasurement. 0 disables the check, as does an
   // infinite domain. The committed models' one-interval errors are < 0.2 % of the widths.
   Scalar innovation_limit = Scalar(0.02);
+  // The observer whose estimate the controller acts on (off: the measurement itself).
+  StateEstimatorSettings<Scalar, N> estimator;
 
   // ---- integral state ------------------------------------------------------------------------
   // Conditional integration: an increment of the measured error integral is dropped for a

@@ -89,6 +89,7 @@ class ControllerImpl final : public ControllerHandle {
     const int h = r.horizon;
     out["predicted_states"] = Eigen::MatrixXd(r.predicted_states.leftCols(h + 1).transpose());
     out["predicted_inputs"] = Eigen::MatrixXd(r.predicted_inputs.leftCols(h).transpose());
+    out["disturbance"] = Vector(r.disturbance);
     out["horizon"] = h;
     out["cost"] = static_cast<double>(r.cost);
     out["iterations"] = r.iterations;
@@ -186,6 +187,10 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "budget_us") s.budget_us = real();
     else if (key == "budget_margin") s.budget_margin = real();
     else if (key == "deterministic") s.deterministic = py::cast<bool>(v);
+    else if (key == "innovation_limit") s.innovation_limit = real();
+    else if (key == "estimator") s.estimator.enabled = py::cast<bool>(v);
+    else if (key == "estimator_state_gain") s.estimator.state_gain = vector_from(v, N, key);
+    else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, N, key);
     else throw py::value_error("settings: unknown key '" + key + "'");
   }
 
@@ -239,7 +244,11 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "horizon") options.horizon = py::cast<int>(value);
     else if (key == "preview") options.preview = py::cast<bool>(value);
     else if (key == "mu") options.regularization = py::cast<double>(value);
-    else throw py::value_error("run_scenario: unknown option '" + key + "'");
+    else if (key == "estimator") {
+      const auto gains = py::cast<std::pair<double, double>>(value);
+      options.estimator_state_gain = gains.first;
+      options.estimator_disturbance_gain = gains.second;
+    } else throw py::value_error("run_scenario: unknown option '" + key + "'");
   }
   RunResult result;
   {

@@ -91,6 +91,12 @@ class AdaptiveLoop : public LoopController {
     s.derivative_signal = parse_derivative(options.derivative);
     s.quadrature = parse_quadrature(options.quadrature);
     s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
+    if (options.estimator_state_gain >= 0.0) {
+      s.estimator.enabled = true;
+      s.estimator.state_gain.setConstant(options.estimator_state_gain);
+      s.estimator.disturbance_gain.setZero();
+      for (int i : sc.controlled) s.estimator.disturbance_gain(i) = options.estimator_disturbance_gain;
+    }
     pid_ = std::make_unique<Controller>(model_->net, s);
     if (fixed) pid_->freeze_gains(true);
     // Warm-up at the initial state, as a deployment would do before closing the loop.

@@ -50,6 +50,10 @@ struct RunOptions {
   // Whether the controller sees the future reference over its horizon (preview) or only the
   // current one, held (a PID without knowledge of the schedule).
   bool preview = false;
+  // The adaptive controller's state estimator (StateEstimatorSettings): state gain L on every
+  // coordinate and disturbance gain on the controlled ones. L < 0: off (the raw measurement).
+  double estimator_state_gain = -1.0;
+  double estimator_disturbance_gain = 0.0;
   std::vector<Fault> faults;
 };
 

@@ -4,10 +4,15 @@
 //               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
-//               [--horizon N] [--mu MU] [--preview] [--fault KIND@START+STEPS ...] [--out DIR] [--json]
+//               [--horizon N] [--mu MU] [--preview] [--estimator L,LD] [--fault KIND@START+STEPS ...]
+//               [--out DIR] [--json]
 //
 // --preview shows the controllers the future reference over their horizon; by default they
 // see only the current reference (held over the horizon), as a PID in a plant would.
+//
+// --estimator L,LD makes the adaptive controller act on the estimate of a constant-gain
+// observer on its model (state gain L on every coordinate, output-disturbance gain LD on the
+// controlled ones; AdaptivePidSettings::estimator) instead of the raw measurement.
 //
 // --out DIR writes DIR/trajectory.csv and DIR/metrics.json; --json prints the metrics as one
 // JSON object on stdout. Without either it prints a short summary.
@@ -30,7 +35,7 @@ void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|pinn-mpc|nominal-mpc [--model FILE]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
-         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--fault KIND@START+STEPS ...]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--estimator L,LD]\n         [--fault KIND@START+STEPS ...] [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -75,6 +80,14 @@ int main(int argc, char** argv) {
       else if (flag == "--preview") options.preview = true;
       else if (flag == "--mu") options.regularization = parse_double(flag, value());
       else if (flag == "--fault") options.faults.push_back(parse_fault(value()));
+      else if (flag == "--estimator") {
+        const Eigen::VectorXd gains = parse_vector(flag, value());
+        if (gains.size() != 2 || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {
+          throw std::invalid_argument("--estimator needs L,LD with both in [0, 1]");
+        }
+        options.estimator_state_gain = gains(0);
+        options.estimator_disturbance_gain = gains(1);
+      }
       else if (flag == "--gain-schedule") options.gain_schedule = value();
       else if (flag == "--derivative") options.derivative = value();
       else if (flag == "--quadrature") options.quadrature = value();

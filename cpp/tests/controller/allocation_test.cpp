@@ -1,6 +1,7 @@
 // Zero heap allocations in AdaptivePid::step() after construction (and in reset() and cost()),
 // for both committed models, double and float, every gain schedule, with and without the
-// barrier, timed and deterministic, including every fallback path. Counted by
+// barrier, timed and deterministic, with and without the state estimator, including every
+// fallback path. Counted by
 // support/allocation_counter.hpp (operator new, malloc family, Eigen's own guard).
 #include "support/allocation_counter.hpp"
 
@@ -44,9 +45,13 @@ template <class Model, class Settings, class Constraint = pinnpid::NoGainConstra
 void expect_allocation_free(const Model& model, Settings settings, typename Settings::StateVector x0,
                             typename Settings::StateVector target, const char* what) {
   for (GainSchedule schedule : {GainSchedule::kHeld, GainSchedule::kPerStep, GainSchedule::kOneStepAhead}) {
-    for (bool deterministic : {true, false}) {
+    for (int variant = 0; variant < 3; ++variant) {
+      const bool deterministic = variant != 1;
       settings.gain_schedule = schedule;
       settings.deterministic = deterministic;
+      settings.estimator.enabled = variant == 2;  // with the state estimator
+      settings.estimator.state_gain.setConstant(0.5);
+      settings.estimator.disturbance_gain.setConstant(0.1);
       settings.max_iterations = 10;
       settings.budget_us = 2000.0;
       using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;
@@ -55,9 +60,9 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       AllocationWindow window;
       run_steps(*controller, x0, target);
       window.stop();
-      EXPECT_EQ(window.operator_new_calls(), 0) << what << " schedule " << static_cast<int>(schedule);
-      EXPECT_EQ(window.malloc_calls(), 0) << what << " schedule " << static_cast<int>(schedule);
-      EXPECT_EQ(window.eigen_violations(), 0) << what << " schedule " << static_cast<int>(schedule);
+      EXPECT_EQ(window.operator_new_calls(), 0) << what << " schedule " << static_cast<int>(schedule) << " variant " << variant;
+      EXPECT_EQ(window.malloc_calls(), 0) << what << " schedule " << static_cast<int>(schedule) << " variant " << variant;
+      EXPECT_EQ(window.eigen_violations(), 0) << what << " schedule " << static_cast<int>(schedule) << " variant " << variant;
     }
   }
 }

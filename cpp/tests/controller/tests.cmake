@@ -15,7 +15,8 @@ endif()
 # Its own binary: it replaces the global allocation functions and redefines eigen_assert.
 pinnpid_add_gtest(pinnpid_controller_allocation_tests SOURCES ${_pinnpid_controller_tests}/allocation_test.cpp)
 target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
-target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp)
+target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp
+  ${_pinnpid_controller_tests}/state_estimator_test.cpp)
 
 # Real-clock budget tests: labelled "timing" and run alone, so that the rest of the suite does
 # not compete for the cores while they measure.

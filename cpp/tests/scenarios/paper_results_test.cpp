@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 
 #include "closed_loop.hpp"
@@ -83,11 +84,12 @@ TEST(PaperResults, ManipulatorServoAdaptiveTracksWithLittleOvershoot) {
   EXPECT_LT(max_of(r.metrics.coordinates[1].steady_state_error), 0.02);
 }
 
-// The bound "error within 1e-2 within 5 s after each step" is below the floor of the
-// 3 % multiplicative sensor noise at |z| = 0.5 (sigma 0.015): the exact-model MPC misses it too
-// (README). Asserted: the steady-state error under noise (paper: 1e-2..1e-3), and the 5 s bound
-// on the same scenario without sensor noise.
-TEST(PaperResults, MsdServoAdaptiveTracksWithinTheNoiseFloor) {
+// The paper's controller acts on the raw measurement: the 3 % multiplicative sensor noise
+// (sigma 0.015 at |z| = 0.5) goes straight into the PID law and into the initial state of every
+// rollout, and misses "error within 1e-2 within 5 s after each step" (README). Asserted for it:
+// the steady-state error under noise (paper: 1e-2..1e-3), and the 5 s bound's neighbourhood on
+// the same scenario without sensor noise.
+TEST(PaperResults, MsdServoAdaptiveOnTheRawMeasurementTracksWithinTheNoiseFloor) {
   const RunResult r = run("msd-servo", "adaptive");
   print(r);
   for (double e : r.metrics.coordinates[0].steady_state_error) EXPECT_LT(e, 1.5e-2);
@@ -98,6 +100,29 @@ TEST(PaperResults, MsdServoAdaptiveTracksWithinTheNoiseFloor) {
   for (double e : clean.metrics.coordinates[0].max_error_after_5s) EXPECT_LT(e, 1.5e-2);
   const RunResult fixed = run("msd-servo", "fixed");
   print(fixed);
+}
+
+// The bound met: the controller acts on the estimate of a constant-gain observer on its PINN
+// (state gain 0.02, output-disturbance gain 0.02; AdaptivePidSettings::estimator) with mu =
+// 1e-3. The observer averages the noise through the model (the input's standard deviation at
+// the third step drops ~10x); the smaller mu lets the integral gain hold the -0.5 input that
+// the spring needs at z = -0.5 instead of trading a steady offset for a smaller ||F||^2 (mu =
+// 1e-2 leaves 0.9-1.6e-2 at the third step). Three noise seeds, each step of each.
+TEST(PaperResults, MsdServoAdaptiveWithTheEstimatorIsWithinOneCentimetreFiveSecondsAfterEachStep) {
+  for (std::uint64_t seed : {1u, 2u, 3u}) {
+    RunOptions options = deterministic("adaptive", "msd-servo");
+    options.seed = seed;
+    options.estimator_state_gain = 0.02;
+    options.estimator_disturbance_gain = 0.02;
+    options.regularization = 1e-3;
+    const RunResult r = run_scenario(find_scenario("msd-servo"), options);
+    std::printf("seed %d: ", static_cast<int>(seed));
+    print(r);
+    const auto& z = r.metrics.coordinates[0];
+    for (std::size_t s = 0; s < z.max_error_after_5s.size(); ++s) {
+      EXPECT_LT(z.max_error_after_5s[s], 1e-2) << "seed " << seed << ", step at " << z.step_times[s] << " s";
+    }
+  }
 }
 
 TEST(PaperResults, MsdStableVariantKeepsAPositiveMarginAndStaysBounded) {

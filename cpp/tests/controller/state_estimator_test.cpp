@@ -1,0 +1,172 @@
+// The state estimator of AdaptivePid (StateEstimatorSettings): a constant-gain observer on the
+// model with an output disturbance. The plant here is the committed MSD PINN itself (the next
+// state is phi(dT, x, u)), so that the estimator's model is exact and every difference comes
+// from what the test adds to the measurement.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <random>
+#include <string>
+
+#include "controller_test_support.hpp"
+
+namespace {
+
+using Net = pinnpid_test::MsdNet<double>;
+using Controller = pinnpid::AdaptivePid<Net, 20>;
+using State = Controller::State;
+
+struct LoopTrace {
+  std::vector<State> truth, measured, estimate, disturbance;
+  std::vector<double> input;
+};
+
+// Closes the loop on the model towards z_ref = 0.3 for `steps` steps; the measurement is the
+// true state plus `offset` plus Gaussian noise of `sigma` on z (fixed seed).
+LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Settings& settings, int steps,
+                   const State& offset, double sigma) {
+  auto controller = std::make_unique<Controller>(model.net, settings);
+  Net::Workspace workspace;
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  Eigen::Matrix<double, 2, 1> reference(0.3, 0.0);
+  State x(-0.2, 0.0);
+  LoopTrace trace;
+  for (int k = 0; k < steps; ++k) {
+    State y = x + offset;
+    y(0) += sigma * gauss(rng);
+    const auto& r = controller->step(y, reference);
+    EXPECT_TRUE(r.input.allFinite());
+    trace.truth.push_back(x);
+    trace.measured.push_back(y);
+    trace.estimate.push_back(r.predicted_states.col(0));
+    trace.disturbance.push_back(r.disturbance);
+    trace.input.push_back(r.input(0));
+    Net::Input z;
+    z << settings.dt, x, r.input;
+    Net::Output next;
+    model.net.forward(z, next, workspace);
+    x = next;
+  }
+  return trace;
+}
+
+Controller::Settings base_settings(const pinnpid::PinnModel<Net>& model) {
+  auto s = pinnpid_test::msd_settings(model);
+  s.deterministic = true;
+  s.max_iterations = 30;
+  return s;
+}
+
+double rms(const std::vector<double>& v, std::size_t from) {
+  double sum = 0.0;
+  for (std::size_t k = from; k < v.size(); ++k) sum += v[k] * v[k];
+  return std::sqrt(sum / static_cast<double>(v.size() - from));
+}
+
+TEST(StateEstimator, WithStateGainOneAndNoDisturbanceItActsOnTheMeasurement) {
+  const auto model = pinnpid_test::load_msd<double>();
+  const auto off = base_settings(model);
+  auto on = off;
+  on.estimator.enabled = true;  // defaults: state gain 1, disturbance gain 0
+  const LoopTrace a = run_loop(model, off, 40, State::Zero(), 0.01);
+  const LoopTrace b = run_loop(model, on, 40, State::Zero(), 0.01);
+  double largest = 0.0;
+  for (std::size_t k = 0; k < a.input.size(); ++k) {
+    // x_pred + (y - x_pred) is y to rounding, not bit for bit.
+    EXPECT_LT((b.estimate[k] - b.measured[k]).cwiseAbs().maxCoeff(), 1e-14) << "step " << k;
+    EXPECT_EQ(b.disturbance[k], State::Zero());
+    largest = std::max(largest, std::fabs(a.input[k] - b.input[k]));
+  }
+  std::printf("largest input difference to the raw-measurement controller: %.3g\n", largest);
+  EXPECT_LT(largest, 1e-9);
+}
+
+// A constant sensor offset is an output disturbance: the observer learns it and its state
+// estimate converges to the true state. Slowly (time constant ~70 steps here, measured): on a
+// stable plant an offset of z is told apart from a real displacement only through the spring's
+// response to the input.
+TEST(StateEstimator, LearnsAConstantSensorOffsetAndEstimatesTheTrueState) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto s = base_settings(model);
+  s.estimator.enabled = true;
+  s.estimator.state_gain << 0.5, 0.5;
+  s.estimator.disturbance_gain << 0.2, 0.0;
+  const State offset(0.05, 0.0);
+  const LoopTrace t = run_loop(model, s, 400, offset, 0.0);
+  for (std::size_t k : {std::size_t{0}, std::size_t{100}, std::size_t{200}, std::size_t{399}}) {
+    std::printf("step %3zu: d = %.4f (offset 0.05), |x_hat - x| = %.3g\n", k, t.disturbance[k](0),
+                (t.estimate[k] - t.truth[k]).cwiseAbs().maxCoeff());
+  }
+  const std::size_t last = t.input.size() - 1;
+  EXPECT_NEAR(t.disturbance[last](0), 0.05, 1e-3);
+  EXPECT_LT((t.estimate[last] - t.truth[last]).cwiseAbs().maxCoeff(), 1e-3);
+  EXPECT_LT(std::fabs(t.disturbance[last](0) - 0.05), 0.1 * std::fabs(t.disturbance[100](0) - 0.05));
+}
+
+// Sensor noise is averaged through the model: the estimate is closer to the truth than the
+// measurement, and the applied input varies less than on the raw measurement.
+TEST(StateEstimator, AveragesSensorNoiseThroughTheModel) {
+  const auto model = pinnpid_test::load_msd<double>();
+  const auto off = base_settings(model);
+  auto on = off;
+  on.estimator.enabled = true;
+  on.estimator.state_gain << 0.1, 0.1;
+  const double sigma = 0.01;
+  const LoopTrace raw = run_loop(model, off, 150, State::Zero(), sigma);
+  const LoopTrace filtered = run_loop(model, on, 150, State::Zero(), sigma);
+  const std::size_t from = 50;  // settled
+  std::vector<double> estimate_error, input_change_raw, input_change_filtered;
+  for (std::size_t k = from; k < filtered.input.size(); ++k) {
+    estimate_error.push_back(filtered.estimate[k](0) - filtered.truth[k](0));
+    input_change_raw.push_back(raw.input[k] - raw.input[k - 1]);
+    input_change_filtered.push_back(filtered.input[k] - filtered.input[k - 1]);
+  }
+  const double e = rms(estimate_error, 0), du_raw = rms(input_change_raw, 0), du = rms(input_change_filtered, 0);
+  std::printf("rms |z_hat - z| %.3g (sensor sigma %.3g); rms input change %.3g raw, %.3g estimated\n", e, sigma, du_raw, du);
+  EXPECT_LT(e, 0.5 * sigma);
+  EXPECT_LT(du, 0.5 * du_raw);
+}
+
+TEST(StateEstimator, GainsOutsideTheUnitIntervalAreRejected) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto s = base_settings(model);
+  s.estimator.enabled = true;
+  s.estimator.state_gain << 1.5, 0.5;
+  try {
+    Controller controller(model.net, s);
+    FAIL() << "accepted a state gain of 1.5";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("estimator"), std::string::npos) << e.what();
+  }
+  s.estimator.state_gain << 0.5, 0.5;
+  s.estimator.disturbance_gain << -0.1, 0.0;
+  EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
+}
+
+// A dropout (non-finite measurement) restarts the observer from the next measurement, less
+// the disturbance it had learnt; nothing non-finite reaches the input or the estimate.
+TEST(StateEstimator, RestartsAfterADropout) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto s = base_settings(model);
+  s.estimator.enabled = true;
+  s.estimator.state_gain << 0.2, 0.2;
+  s.estimator.disturbance_gain << 0.2, 0.0;
+  Controller controller(model.net, s);
+  const Eigen::Matrix<double, 2, 1> reference(0.3, 0.0);
+  State y(0.1, 0.0);
+  State learnt = State::Zero();
+  for (int k = 0; k < 10; ++k) learnt = controller.step(State(y(0) + 0.01 * k, 0.0), reference).disturbance;
+  const auto& dropped = controller.step(State(std::nan(""), 0.0), reference);
+  EXPECT_EQ(dropped.status, pinnpid::StepStatus::kNonFiniteMeasurement);
+  EXPECT_TRUE(dropped.input.allFinite());
+  const State after(0.2, 0.0);
+  const auto& r = controller.step(after, reference);
+  EXPECT_TRUE(r.input.allFinite());
+  EXPECT_EQ(r.disturbance, learnt);
+  EXPECT_LT((State(r.predicted_states.col(0)) - (after - learnt)).cwiseAbs().maxCoeff(), 1e-15);
+}
+
+}  // namespace
