@@ -71,3 +71,22 @@ def test_run_scenario_returns_arrays_and_metrics() -> None:
     assert "msd-frozen-disturbance" in pinnpid.scenario_names()
     with pytest.raises(ValueError, match="unknown option 'budget'"):
         pinnpid.run_scenario("msd-servo", budget=1)
+
+
+def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> None:
+    msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 3}
+    ctl = pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_state_gain": [0.5, 0.5],
+                                    "estimator_disturbance_gain": [0.2, 0.0]})
+    first = ctl.step(np.array([0.1, 0.0]), np.array([0.3, 0.0]))
+    np.testing.assert_array_equal(first["disturbance"], [0.0, 0.0])
+    second = ctl.step(np.array([0.2, 0.0]), np.array([0.3, 0.0]))
+    # The second measurement is far from the model's prediction: part of the innovation goes
+    # to the estimate, 0.2 of it to the disturbance of z, none to that of the velocity.
+    assert second["disturbance"][0] != 0.0 and second["disturbance"][1] == 0.0
+    assert 0.1 < second["predicted_states"][0][0] < 0.2
+    with pytest.raises(ValueError, match="estimator's state_gain and disturbance_gain must lie in"):
+        pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_state_gain": [2.0, 0.5]})
+    raw = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5)
+    estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                                     estimator=(0.02, 0.02))
+    assert not np.array_equal(raw["input"], estimated["input"])

@@ -1,7 +1,8 @@
 // AdaptivePid: the PINN-based adaptive PID controller of the paper (problem (P6),
 // Algorithm 1), for a real-time loop.
 //
-// Each step() rolls the model out over the horizon from the measured state under the PID law,
+// Each step() rolls the model out over the horizon from the measured state (or, with
+// settings.estimator, from the estimate of an observer on the model) under the PID law,
 // evaluates the cost and its gradient with respect to the gains (adjoint sweep over the model
 // Jacobians, detail/horizon_problem.hpp), takes Adam steps projected onto the gain box (and
 // onto g(F) > 0 for a constraint), warm-started from the previous step's gains, until the gain

@@ -456,7 +456,11 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
                      {"derivative", options.derivative},
                      {"quadrature", options.quadrature},
                      {"preview", options.preview ? "true" : "false"},
-                     {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)}};
+                     {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
+                     {"estimator", options.estimator_state_gain >= 0.0
+                                       ? std::to_string(options.estimator_state_gain) + "," +
+                                             std::to_string(options.estimator_disturbance_gain)
+                                       : "off"}};
 
   // The plant after a `payload` fault.
   std::unique_ptr<ZohSimulator> changed_plant;
