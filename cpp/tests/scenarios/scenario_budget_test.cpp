@@ -20,29 +20,43 @@ namespace {
 using namespace pinnpid::scenarios;
 
 
+// One run of a scenario at `budget_us`, its bounded step times checked.
+void check_run(const Scenario& scenario, double budget_us, bool estimator) {
+  RunOptions options;
+  options.controller = "adaptive";
+  options.budget_us = budget_us;
+  if (estimator) {
+    options.estimator_state_gain = 0.02;
+    options.estimator_disturbance_gain = 0.02;
+    options.regularization = 1e-3;
+  }
+  const RunResult r = run_scenario(scenario, options);
+  const double budget = budget_us > 0.0 ? budget_us : 1e5 * scenario.dt;
+  std::vector<double> bounded;
+  int stalled = 0;
+  for (std::size_t k = 0; k + 1 < r.rows.size(); ++k) {
+    const TrajectoryRow& row = r.rows[k];
+    const bool not_running = row.compute_us - row.cpu_us > 0.5 * budget;
+    stalled += not_running;
+    bounded.push_back(not_running ? row.cpu_us : row.compute_us);
+  }
+  const double p99 = percentile(bounded, 0.99), max = percentile(bounded, 1.0);
+  const RunMetrics& m = r.metrics;
+  const std::string name = scenario.name + (estimator ? " (estimator)" : "");
+  std::printf("%s, budget %.0f us, %zu steps: wall p99 %.3f B, max %.3f B; thread CPU p99 %.3f B, max %.3f B; "
+              "%d steps not running > 0.5 B (bounded by CPU time): p99 %.3f B, max %.3f B\n",
+              name.c_str(), budget, bounded.size(), m.compute_p99_us / budget, m.compute_max_us / budget,
+              m.compute_cpu_p99_us / budget, m.compute_cpu_max_us / budget, stalled, p99 / budget, max / budget);
+  EXPECT_LE(p99, 1.05 * budget) << name;
+  EXPECT_LE(max, 1.5 * budget) << name;
+}
+
+// Every scenario; the MSD servo scenarios also with the state estimator, whose model
+// evaluation per step is inside the budget too.
 void check_budget(double budget_us) {
   for (const Scenario& scenario : all_scenarios()) {
-    RunOptions options;
-    options.controller = "adaptive";
-    options.budget_us = budget_us;
-    const RunResult r = run_scenario(scenario, options);
-    const double budget = budget_us > 0.0 ? budget_us : 1e5 * scenario.dt;
-    std::vector<double> bounded;
-    int stalled = 0;
-    for (std::size_t k = 0; k + 1 < r.rows.size(); ++k) {
-      const TrajectoryRow& row = r.rows[k];
-      const bool not_running = row.compute_us - row.cpu_us > 0.5 * budget;
-      stalled += not_running;
-      bounded.push_back(not_running ? row.cpu_us : row.compute_us);
-    }
-    const double p99 = percentile(bounded, 0.99), max = percentile(bounded, 1.0);
-    const RunMetrics& m = r.metrics;
-    std::printf("%s, budget %.0f us, %zu steps: wall p99 %.3f B, max %.3f B; thread CPU p99 %.3f B, max %.3f B; "
-                "%d steps not running > 0.5 B (bounded by CPU time): p99 %.3f B, max %.3f B\n",
-                scenario.name.c_str(), budget, bounded.size(), m.compute_p99_us / budget, m.compute_max_us / budget,
-                m.compute_cpu_p99_us / budget, m.compute_cpu_max_us / budget, stalled, p99 / budget, max / budget);
-    EXPECT_LE(p99, 1.05 * budget) << scenario.name;
-    EXPECT_LE(max, 1.5 * budget) << scenario.name;
+    check_run(scenario, budget_us, false);
+    if (scenario.name.rfind("msd-servo", 0) == 0) check_run(scenario, budget_us, true);
   }
 }
 
