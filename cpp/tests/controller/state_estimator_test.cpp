@@ -60,6 +60,17 @@ Controller::Settings base_settings(const pinnpid::PinnModel<Net>& model) {
   return s;
 }
 
+// base_settings() with the estimator on, the same state gain on both coordinates and the
+// disturbance gain on z only.
+Controller::Settings estimator_settings(const pinnpid::PinnModel<Net>& model, double state_gain,
+                                        double disturbance_gain) {
+  auto s = base_settings(model);
+  s.estimator.enabled = true;
+  s.estimator.state_gain.setConstant(state_gain);
+  s.estimator.disturbance_gain << disturbance_gain, 0.0;
+  return s;
+}
+
 double rms(const std::vector<double>& v, std::size_t from) {
   double sum = 0.0;
   for (std::size_t k = from; k < v.size(); ++k) sum += v[k] * v[k];
@@ -90,10 +101,7 @@ TEST(StateEstimator, WithStateGainOneAndNoDisturbanceItActsOnTheMeasurement) {
 // response to the input.
 TEST(StateEstimator, LearnsAConstantSensorOffsetAndEstimatesTheTrueState) {
   const auto model = pinnpid_test::load_msd<double>();
-  auto s = base_settings(model);
-  s.estimator.enabled = true;
-  s.estimator.state_gain << 0.5, 0.5;
-  s.estimator.disturbance_gain << 0.2, 0.0;
+  const auto s = estimator_settings(model, 0.5, 0.2);
   const State offset(0.05, 0.0);
   const LoopTrace t = run_loop(model, s, 400, offset, 0.0);
   for (std::size_t k : {std::size_t{0}, std::size_t{100}, std::size_t{200}, std::size_t{399}}) {
@@ -111,9 +119,7 @@ TEST(StateEstimator, LearnsAConstantSensorOffsetAndEstimatesTheTrueState) {
 TEST(StateEstimator, AveragesSensorNoiseThroughTheModel) {
   const auto model = pinnpid_test::load_msd<double>();
   const auto off = base_settings(model);
-  auto on = off;
-  on.estimator.enabled = true;
-  on.estimator.state_gain << 0.1, 0.1;
+  const auto on = estimator_settings(model, 0.1, 0.0);
   const double sigma = 0.01;
   const LoopTrace raw = run_loop(model, off, 150, State::Zero(), sigma);
   const LoopTrace filtered = run_loop(model, on, 150, State::Zero(), sigma);
@@ -150,10 +156,7 @@ TEST(StateEstimator, GainsOutsideTheUnitIntervalAreRejected) {
 // the disturbance it had learnt; nothing non-finite reaches the input or the estimate.
 TEST(StateEstimator, RestartsAfterADropout) {
   const auto model = pinnpid_test::load_msd<double>();
-  auto s = base_settings(model);
-  s.estimator.enabled = true;
-  s.estimator.state_gain << 0.2, 0.2;
-  s.estimator.disturbance_gain << 0.2, 0.0;
+  const auto s = estimator_settings(model, 0.2, 0.2);
   Controller controller(model.net, s);
   const Eigen::Matrix<double, 2, 1> reference(0.3, 0.0);
   State y(0.1, 0.0);
