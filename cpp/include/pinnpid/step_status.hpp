@@ -38,8 +38,9 @@ enum class StepStatus : int {
   // previous reference column (the first column by the last finite reference the controller
   // saw, or by the measured state if it never saw one), then the step runs normally.
   kNonFiniteReference = 4,
-  // The measurement disagrees with the model's prediction from the previous measurement and
-  // the applied input by more than innovation_limit (a stuck or spiking sensor, an actuator
+  // The measurement disagrees with the model's prediction from the previous measurement (with
+  // the state estimator: from the previous estimate, plus its output disturbance) and the
+  // applied input by more than innovation_limit (a stuck or spiking sensor, an actuator
   // that did not deliver, a changed plant, or a model error). The step runs normally.
   kInconsistentMeasurement = 5,
   // The step ran normally, but the predicted trajectory at the returned gains leaves the
