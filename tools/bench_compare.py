@@ -44,10 +44,10 @@ from typing import Any, Callable, Optional  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "python"))
 from pinnpid_reference.paper_settings import PAPER_SETTINGS  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "manipulator.pinn"
 # The paper's manipulator settings, as in cpp/bench/bench_controller.cpp.
 SETTINGS: dict[str, Any] = {

@@ -4,15 +4,21 @@ include(GoogleTest)
 # pinnpid_add_gtest(NAME SOURCES src... [LIBS lib...]): one GoogleTest binary, each test case
 # registered with ctest. Test binaries get PINNPID_SOURCE_DIR / PINNPID_SHARED_DIR so that they
 # can find committed models and the optional ../shared peer data.
+# TIMING: real-clock tests, labelled "timing" and run alone (RUN_SERIAL), so that the rest of
+# the suite does not compete for the cores while they measure.
 function(pinnpid_add_gtest name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "TIMING" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE pinnpid::pinnpid pinnpid_project_flags GTest::gtest_main ${ARG_LIBS})
   target_compile_definitions(${name} PRIVATE
     PINNPID_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     PINNPID_SHARED_DIR="${PINNPID_SHARED_DIR}"
     PINNPID_BINARY_DIR="${PROJECT_BINARY_DIR}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  if(ARG_TIMING)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS timing RUN_SERIAL TRUE)
+  else()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  endif()
 endfunction()
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/mlp/tests.cmake)

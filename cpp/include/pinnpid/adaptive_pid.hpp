@@ -120,9 +120,7 @@ class AdaptivePid {
     gap_ = 1;
     x_previous_.setZero();
     r_previous_.setZero();
-    estimate_.setZero();
     disturbance_.setZero();
-    disturbance_next_.setZero();
     integral_.setZero();
     last_reference_.setZero();
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
@@ -196,11 +194,11 @@ class AdaptivePid {
     if (!load_reference(measured, reference)) out.faults |= status_bit(StepStatus::kNonFiniteReference);
     const bool predicted = predict();
     if (predicted && !consistent(measured)) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
-    estimate(measured, predicted);
-    out.disturbance = disturbance_next_;
-    prepare_initial_conditions(estimate_);
+    const State state = estimate(measured, predicted);
+    out.disturbance = disturbance_;
+    prepare_initial_conditions(state);
 
-    if (!in_domain(measured) || !in_domain(estimate_)) {
+    if (!in_domain(measured) || !in_domain(state)) {
       out.faults |= status_bit(StepStatus::kMeasurementOutOfDomain);
       apply_fallback(out);
       return finish(out, start_ns, timed);
@@ -405,30 +403,29 @@ class AdaptivePid {
     return true;
   }
 
-  // The state the step acts on (estimate_) and the disturbance it commits (disturbance_next_),
-  // then the reference shifted by -d (StateEstimatorSettings). Without the estimator: the
-  // measurement, and no shift.
-  void estimate(const State& measured, bool predicted) noexcept {
+  // The state the step acts on; updates the output disturbance d and shifts the loaded
+  // reference by -d (StateEstimatorSettings). Without the estimator: the measurement, and no
+  // shift. Every step that gets here ends in apply(), so d is updated in place (and the
+  // estimate, the problem's initial state, is stored there as x_previous_).
+  State estimate(const State& measured, bool predicted) noexcept {
     const auto& e = settings_.estimator;
-    if (!e.enabled) {
-      estimate_ = measured;
-      return;
-    }
+    if (!e.enabled) return measured;
+    State state;
     if (predicted) {
       const State innovation = measured - prediction_ - disturbance_;
-      estimate_ = prediction_ + e.state_gain.cwiseProduct(innovation);
-      disturbance_next_ = disturbance_ + e.disturbance_gain.cwiseProduct(innovation);
+      state = prediction_ + e.state_gain.cwiseProduct(innovation);
+      disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
     } else {
-      estimate_ = measured - disturbance_;
-      disturbance_next_ = disturbance_;
+      state = measured - disturbance_;
     }
-    if (!estimate_.allFinite() || !disturbance_next_.allFinite()) {
+    if (!state.allFinite() || !disturbance_.allFinite()) {
       // A model that overflowed: restart the observer at the measurement.
-      estimate_ = measured;
-      disturbance_next_.setZero();
+      state = measured;
+      disturbance_.setZero();
     }
     auto& columns = problem_.reference();
-    for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_next_;
+    for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_;
+    return state;
   }
 
   bool in_domain(const State& x) const noexcept {
@@ -635,8 +632,7 @@ class AdaptivePid {
     out.gains = last_good_gains_;
     x_previous_ = problem_.initial_state();
     r_previous_ = problem_.reference().col(0);
-    last_reference_ = r_previous_ + disturbance_next_;  // as given, for load_reference()
-    disturbance_ = disturbance_next_;
+    last_reference_ = r_previous_ + disturbance_;  // as given, for load_reference()
     has_reference_ = true;
     integral_ = problem_.initial_integral();
     input_previous_ = out.input;
@@ -699,13 +695,10 @@ class AdaptivePid {
   State r_previous_ = State::Zero();
   State integral_ = State::Zero();
   State last_reference_ = State::Zero();
-  // The estimator (StateEstimatorSettings): the model's prediction of this step's measurement,
-  // the state this step acts on, the output disturbance committed by the last step and the
-  // one this step commits.
+  // The model's prediction of this step's measurement, and the estimator's output
+  // disturbance (StateEstimatorSettings).
   typename Model::Output prediction_ = Model::Output::Zero();
-  State estimate_ = State::Zero();
   State disturbance_ = State::Zero();
-  State disturbance_next_ = State::Zero();
   InputVector input_previous_ = InputVector::Zero();
   InputVector output_previous_ = InputVector::Zero();
   GainVector last_good_gains_;

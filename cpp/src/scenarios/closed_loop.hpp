@@ -98,8 +98,9 @@ struct RunMetrics {
   std::vector<CoordinateMetrics> coordinates;
   std::map<std::string, double> status_share;
   double compute_median_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
-  // Thread CPU time per step: the wall time less the time the thread was not running
-  // (descheduled, or its virtual CPU preempted by the host).
+  // Thread CPU time per step: the wall time less the time the thread was descheduled (and
+  // the time the host preempted the virtual CPU, where the guest accounts steal time: this
+  // project's VM does not).
   double compute_cpu_median_us = 0.0, compute_cpu_p99_us = 0.0, compute_cpu_max_us = 0.0;
   // MSD only: the frozen-gain loop L_k(s) = (Kp + Ki/s + Kd s) / (M s^2 + D s + K) per step.
   std::vector<double> margin_t, stability_margin, crossover_rad_s;

@@ -18,11 +18,6 @@ target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT
 target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp
   ${_pinnpid_controller_tests}/state_estimator_test.cpp)
 
-# Real-clock budget tests: labelled "timing" and run alone, so that the rest of the suite does
-# not compete for the cores while they measure.
-add_executable(pinnpid_controller_timing_tests ${_pinnpid_controller_tests}/budget_timing_test.cpp)
-target_link_libraries(pinnpid_controller_timing_tests PRIVATE pinnpid::pinnpid pinnpid_project_flags GTest::gtest_main)
+# Real-clock budget tests.
+pinnpid_add_gtest(pinnpid_controller_timing_tests TIMING SOURCES ${_pinnpid_controller_tests}/budget_timing_test.cpp)
 target_include_directories(pinnpid_controller_timing_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
-target_compile_definitions(pinnpid_controller_timing_tests PRIVATE PINNPID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-gtest_discover_tests(pinnpid_controller_timing_tests DISCOVERY_TIMEOUT 60
-                     PROPERTIES TIMEOUT 600 LABELS timing RUN_SERIAL TRUE)

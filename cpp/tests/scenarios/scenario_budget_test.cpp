@@ -3,9 +3,9 @@
 // budget sweep, binding on every step) and at the default budget (10 % of dT = 20 ms). Labelled "timing" and run alone.
 //
 // A step's time is its wall time as the controller measured it, except for a step whose thread
-// was not running for more than 0.5 B of it (descheduled, or its virtual CPU preempted by the
-// host: single 1-4 ms stalls, several a second on the 2-core test machine): for such a step the
-// bound applies to the thread CPU time it used, as in the controller's timing tests.
+// was not running for more than 0.5 B of it (descheduled: single 1-4 ms stalls, several a
+// second on the 2-core test machine): for such a step the bound applies to the thread CPU time
+// it used, as in the controller's timing tests.
 //
 // A run that misses a bound is run once more, and the scenario passes if either run meets both:
 // the guest cannot see when the host preempts its virtual CPU (this VM accounts no steal time:

@@ -17,12 +17,9 @@ pinnpid_add_gtest(pinnpid_fault_injection_tests SOURCES ${CMAKE_CURRENT_LIST_DIR
 
 # Budget compliance of every scenario on the real clock: labelled "timing" and run alone, like
 # the controller's timing tests.
-add_executable(pinnpid_scenario_timing_tests ${CMAKE_CURRENT_LIST_DIR}/scenario_budget_test.cpp)
-target_link_libraries(pinnpid_scenario_timing_tests PRIVATE pinnpid::pinnpid pinnpid_project_flags GTest::gtest_main
-                      pinnpid_scenarios)
+pinnpid_add_gtest(pinnpid_scenario_timing_tests TIMING SOURCES ${CMAKE_CURRENT_LIST_DIR}/scenario_budget_test.cpp
+                  LIBS pinnpid_scenarios)
 target_include_directories(pinnpid_scenario_timing_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
-gtest_discover_tests(pinnpid_scenario_timing_tests DISCOVERY_TIMEOUT 60
-                     PROPERTIES TIMEOUT 600 LABELS timing RUN_SERIAL TRUE)
 
 # Whether the issue's servo target is reachable at all (open-loop optimum on the exact model).
 pinnpid_add_gtest(pinnpid_servo_feasibility_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/servo_feasibility_test.cpp
