@@ -8,8 +8,11 @@ python/train/weight_file.py. Before writing, the numpy reference of weight_file.
 with torch, and the written file must read back to the same values.
 
 Run from the repository root:  .venv/bin/python tools/make_test_models.py [--check]
-Deterministic: fixed seeds, so rerunning reproduces the committed files byte for byte; --check
-writes nothing and fails unless the committed files are exactly what this script produces.
+Deterministic: fixed seeds. --check writes nothing and fails unless the committed files are what
+this script produces here, compared as FIXTURE_TOLERANCE says: the parameters exactly, the
+torch-evaluated test vector to rounding. Rerunning without --check on another CPU may change
+the last digits of the test vector (torch picks its kernels by CPU: ATEN_CPU_CAPABILITY, MKL's
+code path), so the committed files are regenerated only when the nets themselves change.
 """
 from __future__ import annotations
 
@@ -28,6 +31,19 @@ from train import weight_file  # noqa: E402  (needs the path above)
 
 OUTPUT_DIR = ROOT / "cpp" / "tests" / "data"
 TEST_SAMPLES = 8
+# --check compares the committed test vector (outputs and Jacobians, torch float64) with this
+# machine's torch evaluation of the same weights, entry by entry as
+# |got - expected| / max(1, |expected|), the measure of the C++ loader and torch_fixture_test.
+# Two float64 evaluations of these nets that differ only in summation order, FMA use and the
+# vectorised tanh differ by a few hundred eps at most (4 layers of <= 64-term dot products with
+# |W||h| / |Wh| of order 10, and the Jacobian's chain of products on top); measured: at most
+# 1.6e-14 over ATEN_CPU_CAPABILITY default / avx2 / avx512 and MKL_CBWR COMPATIBLE / AVX2 /
+# AVX512 on an AVX-512 Xeon, against files made on an AVX2 machine. 1e-12 is the bound that the
+# C++ core is held to against the same numbers: a fixture cannot be checked tighter than it is
+# used. The parameters, the test inputs and the metadata come from seeded generators and IEEE
+# arithmetic (torch.randn in float64 is the same under every kernel choice above, measured),
+# so they are compared exactly.
+FIXTURE_TOLERANCE = 1e-12
 
 
 @dataclass
@@ -145,6 +161,40 @@ def build(fixture: Fixture) -> weight_file.MlpWeights:
     return weights
 
 
+def entry_error(got: np.ndarray, expected: np.ndarray) -> float:
+    return float(np.max(np.abs(got - expected) / np.maximum(1.0, np.abs(expected))))
+
+
+def differences(path: Path, generated: weight_file.MlpWeights) -> str:
+    """Empty if the committed file at `path` is what `generated` is, up to FIXTURE_TOLERANCE on
+    the torch-evaluated test vector; otherwise what differs."""
+    if not path.exists():
+        return "missing"
+    committed = weight_file.read_weight_file(path)
+    exact = {name: (getattr(committed, name), getattr(generated, name))
+             for name in ("output_form", "plant", "dt", "t_max", "trained_scalar", "description", "activation",
+                          "input_offset", "input_scale", "output_offset", "output_scale",
+                          "state_lower", "state_upper", "input_lower", "input_upper")}
+    exact["layer sizes"] = (committed.layer_sizes, generated.layer_sizes)
+    exact["test samples"] = (len(committed.test_vector), len(generated.test_vector))
+    for name, (a, b) in exact.items():
+        if not np.array_equal(np.asarray(a), np.asarray(b)):
+            return f"{name} differs"
+    for layer, (a, b) in enumerate(zip(committed.weights + committed.biases, generated.weights + generated.biases)):
+        if not np.array_equal(a, b):
+            return f"parameter array {layer} differs by up to {float(np.max(np.abs(a - b))):.3e}"
+    worst = 0.0
+    for got, expected in zip(generated.test_vector, committed.test_vector):
+        if not np.array_equal(got.input, expected.input):
+            return "test inputs differ"
+        worst = max(worst, entry_error(got.output, expected.output), entry_error(got.jacobian, expected.jacobian))
+    print(f"{path.relative_to(ROOT)}: parameters identical, torch test vector within {worst:.2e} "
+          f"(tolerance {FIXTURE_TOLERANCE:g}, capability {torch.backends.cpu.get_cpu_capability()})")
+    if not worst <= FIXTURE_TOLERANCE:
+        return f"test vector differs by {worst:.3e} > {FIXTURE_TOLERANCE:g}"
+    return ""
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="compare with the committed files, write nothing")
@@ -154,10 +204,10 @@ def main() -> None:
     for fixture in FIXTURES:
         weights = build(fixture)
         path = OUTPUT_DIR / fixture.file_name
-        data = weight_file.serialize(weights)
         if check:
-            if not path.exists() or path.read_bytes() != data:
-                stale.append(str(path.relative_to(ROOT)))
+            problem = differences(path, weights)
+            if problem:
+                stale.append(f"{path.relative_to(ROOT)} ({problem})")
             continue
         weight_file.write_weight_file(path, weights)
         reread = weight_file.read_weight_file(path)

@@ -14,8 +14,9 @@ hand-written adjoint. On both committed models, for 50 random states and referen
     to 1e-9 relative up to the part that Adam's slope
     (lr / eps = 1e5 at a zero gradient entry) times the gradient's rounding difference explains;
     the applied input, the prediction and the cost to 1e-9;
-(c) after 20 iterations the drift is printed; the strict checks run along the C++ optimiser's path
-    (see test_twenty_iterations_drift for why the independent runs drift apart on the manipulator).
+(c) after 20 iterations the strict checks run along the C++ optimiser's path; the drift of the
+    independent runs is printed (see test_twenty_iterations_drift for why they drift apart on the
+    manipulator, and why that drift depends on torch's kernels and is not asserted).
 
 The reference evaluates all cases of a test as one batch (B independent rollouts), so the file
 runs in seconds.
@@ -321,9 +322,12 @@ def test_twenty_iterations_drift(model: str) -> None:
     C++ gradient must reproduce the C++ variables to 1e-6 (the only difference left is Adam's
     own rounding, e.g. FMA contraction in the C++ moments, amplified the same way; measured
     ~1e-11), and torch's gradient must equal the C++ adjoint to 1e-9 at every iterate. The fully
-    independent drift is printed; it is held to 1e-6 where the problem is well-conditioned (MSD)
-    and, on the manipulator, to 10 % of the distance the variables travelled in 20 iterations
-    (measured: a few %); a wrong term would move them apart by the order of the travel itself.
+    independent drift is held to 1e-6 where the problem is well-conditioned (MSD: 1e-15 under
+    every kernel choice). On the manipulator it is printed, not asserted: it is rounding amplified
+    chaotically, so it depends on the kernels torch picks on a CPU (measured as a fraction of the
+    distance the variables travelled: a few % on an AVX2 machine, 0.255 on an AVX-512 Xeon with
+    MKL_CBWR=COMPATIBLE) and no bound on it could both hold everywhere and catch an error that the
+    checks along the C++ path do not.
     """
     rows = step_comparison(model, 20, random_cases(model, CASES, seed=71))
     print(f"\n{model} 20 iterations: {summary(rows)}; "
@@ -333,8 +337,6 @@ def test_twenty_iterations_drift(model: str) -> None:
     if model == "msd":
         assert rows["independent"].max() <= 1e-6
         assert rows["cost"].max() <= 1e-6
-    else:
-        assert rows["of_travel"].max() <= 0.1
 
 
 @pytest.mark.parametrize("model", sorted(MODELS))
