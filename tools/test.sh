@@ -21,11 +21,11 @@ if [[ "${1:-}" == "--sanitize" ]]; then
   # halt_on_error: any report fails the test. Leak checking stays on.
   export ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_stack_use_after_return=1"
   export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
-  # Left out: the timing tests (sanitized code is several times slower), the fuzzer and the
-  # installed-package test (they build their own binaries), and the instruction counts
-  # (valgrind cannot run ASan binaries; the qemu count builds its own).
+  # Left out: the timing tests (sanitized code is several times slower), the fuzzer, the
+  # ThreadSanitizer check and the installed-package test (they build their own binaries), and
+  # the instruction counts (valgrind cannot run ASan binaries; the qemu count builds its own).
   exec ctest --test-dir "$SAN" --output-on-failure -j "$JOBS" -LE timing \
-    -E "WeightFileFuzzer|consumer_project|InstructionCounts" "$@"
+    -E "WeightFileFuzzer|ThreadSanitizer|consumer_project|InstructionCounts" "$@"
 fi
 "$ROOT/tools/setup.sh"
 exec ctest --test-dir "$ROOT/build" --output-on-failure -j "$JOBS" "$@"

@@ -87,20 +87,21 @@ class AdaptivePid {
     bool has(StepStatus s) const noexcept { return (faults & status_bit(s)) != 0; }
   };
 
-  // Setup time. `model` and `constraint` must outlive the controller. With exceptions enabled
+  // Setup time. `model` must outlive the controller (and its copies: a copy shares the const
+  // model and owns everything else, the constraint included). With exceptions enabled
   // an inconsistent `settings` throws std::invalid_argument naming the problem; without, the
   // controller is built inert: settings_error() says why and every step() returns
   // kInvalidSettings with the initial input.
   AdaptivePid(const Model& model, const Settings& settings, const Constraint& constraint = Constraint())
-      : model_(&model), settings_(settings), constraint_(constraint) {
+      : model_(&model), settings_(settings) {
     error_ = check(settings_);
+    if (!error_) problem_.configure(*model_, settings_, constraint);
     if (!error_ && Constraint::kActive && !initial_gains_feasible()) {
       error_ = "the initial gains (initial_gains, or the centre of the gain box) must satisfy the constraint g(F) > 0";
     }
 #if PINNPID_HAS_SETUP_API
     if (error_) throw std::invalid_argument(std::string("AdaptivePid settings: ") + error_);
 #endif
-    if (!error_) problem_.configure(*model_, settings_, constraint_);
     reset();
   }
 
@@ -473,7 +474,7 @@ class AdaptivePid {
     const int p = gain_count();
     std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gains{};
     for (int a = 0; a < p; ++a) gains[static_cast<std::size_t>(a)] = initial_gain(a);
-    return constraint_.value(gains.data(), p) > Scalar(0);
+    return problem_.feasible(gains.data());
   }
 
   // Moves infeasible gains towards the initial gains (feasible, checked at construction)
@@ -680,7 +681,6 @@ class AdaptivePid {
 
   const Model* model_;
   Settings settings_;
-  Constraint constraint_;
   const char* error_ = nullptr;
   Problem problem_;
   typename Model::Workspace workspace_;

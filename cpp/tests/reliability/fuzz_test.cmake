@@ -6,6 +6,18 @@ if(NOT CLANGXX)
   message("SKIP: no clang++ found (tools/setup.sh installs clang and libclang-rt-dev)")
   cmake_language(EXIT 77)
 endif()
+# Skip only where the runtime is missing: a one-function fuzz target must link. (Matching the
+# real build's log for "fsanitize=fuzzer" would also skip on a compile error, since every
+# command line in the log contains the flag.)
+file(MAKE_DIRECTORY ${WORK_DIR})
+file(WRITE ${WORK_DIR}/probe.cpp
+     "#include <cstddef>\n#include <cstdint>\nextern \"C\" int LLVMFuzzerTestOneInput(const uint8_t*, size_t) { return 0; }\n")
+execute_process(COMMAND ${CLANGXX} -fsanitize=fuzzer,address,undefined ${WORK_DIR}/probe.cpp -o ${WORK_DIR}/probe
+                RESULT_VARIABLE probed OUTPUT_VARIABLE probe_log ERROR_VARIABLE probe_log)
+if(NOT probed EQUAL 0)
+  message("SKIP: ${CLANGXX} has no libFuzzer runtime (install libclang-rt-dev)\n${probe_log}")
+  cmake_language(EXIT 77)
+endif()
 execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/reliability/fuzz -B ${WORK_DIR}/build -G Ninja
                         -DCMAKE_CXX_COMPILER=${CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
                         -DPINNPID_INCLUDE_DIR=${SOURCE_DIR}/cpp/include
@@ -15,10 +27,6 @@ if(NOT configured EQUAL 0)
 endif()
 execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR}/build RESULT_VARIABLE built OUTPUT_VARIABLE log ERROR_VARIABLE log)
 if(NOT built EQUAL 0)
-  if(log MATCHES "libclang_rt.fuzzer|fsanitize=fuzzer")
-    message("SKIP: ${CLANGXX} has no libFuzzer runtime (install libclang-rt-dev)\n${log}")
-    cmake_language(EXIT 77)
-  endif()
   message(FATAL_ERROR "building the fuzzer failed:\n${log}")
 endif()
 # Seed corpus: the committed models and fixtures, each in both modes (whole file; body only).

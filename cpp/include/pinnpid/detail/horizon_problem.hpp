@@ -69,11 +69,12 @@ class HorizonProblem {
   using ErrorVector = Eigen::Matrix<Scalar, 3 * N, 1>;
   using ReferenceColumns = Eigen::Matrix<Scalar, N, MaxHorizon + 1>;
 
-  // Reads everything it needs from `settings` (sizes must already be validated). `constraint`
-  // must outlive the problem.
+  // Reads everything it needs from `settings` (sizes must already be validated) and keeps its
+  // own copy of `constraint`: the problem points at nothing but the (const, external) model, so
+  // a copied or moved controller evaluates its own barrier.
   void configure(const Model& model, const Settings& settings, const Constraint& constraint) noexcept {
     model_ = &model;
-    constraint_ = &constraint;
+    constraint_ = constraint;
     schedule_ = settings.gain_schedule;
     horizon_ = schedule_ == GainSchedule::kOneStepAhead ? 1 : settings.horizon;
     dt_ = settings.dt;
@@ -160,8 +161,8 @@ class HorizonProblem {
     }
     if (Constraint::kActive) {
       std::array<Scalar, static_cast<std::size_t>(kMaxGains)> dg{};
-      const Scalar g = gradient ? constraint_->value_and_gradient(gains, gains_, dg.data())
-                                : constraint_->value(gains, gains_);
+      const Scalar g = gradient ? constraint_.value_and_gradient(gains, gains_, dg.data())
+                                : constraint_.value(gains, gains_);
       if (!(g > Scalar(0))) return std::numeric_limits<Scalar>::infinity();
       using std::log;
       theta -= inverse_rho * log(g);
@@ -173,7 +174,7 @@ class HorizonProblem {
   }
 
   bool feasible(const Scalar* gains) const noexcept {
-    return !Constraint::kActive || constraint_->value(gains, gains_) > Scalar(0);
+    return !Constraint::kActive || constraint_.value(gains, gains_) > Scalar(0);
   }
 
   // The cost at `values` (parameters() entries). With a non-null `gradient`, also its
@@ -323,7 +324,7 @@ class HorizonProblem {
 
   const Model* model_ = nullptr;
   bool use_vjp_ = false;
-  const Constraint* constraint_ = nullptr;
+  Constraint constraint_{};
   typename Model::Workspace workspace_;
   GainSchedule schedule_ = GainSchedule::kHeld;
   int horizon_ = 1;
