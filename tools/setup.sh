@@ -21,7 +21,7 @@ APT_PACKAGES=(
   g++ cmake ninja-build pkg-config git clang libclang-rt-dev g++-aarch64-linux-gnu qemu-user
   gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib
   libeigen3-dev libsundials-dev coinor-libipopt-dev libgtest-dev libbenchmark-dev
-  python3 python3-venv python3-dev
+  python3 python3-venv python3-dev stress-ng
 )
 
 missing_packages() {

@@ -6,6 +6,7 @@
 #include <complex>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <random>
 #include <stdexcept>
 
@@ -15,6 +16,7 @@
 #include "pinnpid/adaptive_pid.hpp"
 #include "pinnpid/mlp.hpp"
 #include "pinnpid/pinn_model.hpp"
+#include "pinnpid/realtime.hpp"
 #include "pinnpid/plants/mass_spring_damper.hpp"
 #include "pinnpid/plants/plant_flow.hpp"
 #include "pinnpid/plants/two_link_manipulator.hpp"
@@ -497,7 +499,10 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
   if (x.size() != sc.state_size()) throw std::invalid_argument("--x0 needs " + std::to_string(sc.state_size()) + " values");
   const int steps = sc.steps();
   bool frozen = false;
+  std::optional<PeriodicWake> wake;
+  if (options.period_us > 0.0) wake.emplace(static_cast<std::int64_t>(options.period_us * 1e3));
   for (int k = 0; k < steps; ++k) {
+    if (wake) wake->wait();
     const double t = k * sc.dt;
     if (sc.freeze_time >= 0.0 && !frozen && t >= sc.freeze_time - 1e-9) {
       controller->freeze();

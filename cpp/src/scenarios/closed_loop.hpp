@@ -55,6 +55,9 @@ struct RunOptions {
   double estimator_state_gain = -1.0;
   double estimator_disturbance_gain = 0.0;
   std::vector<Fault> faults;
+  // > 0: each step starts on the next boundary of this wall-clock period (PeriodicWake), as in
+  // a real-time loop, instead of back to back.
+  double period_us = 0.0;
 };
 
 struct TrajectoryRow {

@@ -5,7 +5,7 @@
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
 //               [--horizon N] [--mu MU] [--preview] [--estimator L,LD] [--fault KIND@START+STEPS ...]
-//               [--out DIR] [--json]
+//               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
 // --preview shows the controllers the future reference over their horizon; by default they
 // see only the current reference (held over the horizon), as a PID in a plant would.
@@ -13,6 +13,13 @@
 // --estimator L,LD makes the adaptive controller act on the estimate of a constant-gain
 // observer on its model (state gain L on every coordinate, output-disturbance gain LD on the
 // controlled ones; AdaptivePidSettings::estimator) instead of the raw measurement.
+//
+// --realtime runs the loop as a real-time thread (pinnpid/realtime.hpp: SCHED_FIFO at --priority P,
+// default 80; pinned to --cpu N, default the last online CPU; memory locked; stack pre-faulted)
+// and paces it: each step starts on a boundary of --period-us N (default the scenario's dT,
+// i.e. wall-clock real time), so the loop sleeps between steps as a deployed one does. Where
+// the process may not do any of it, pinnpid-sim stops with the reason (exit 3) instead of
+// running without it. --period-us alone paces without the real-time setup.
 //
 // --out DIR writes DIR/trajectory.csv and DIR/metrics.json; --json prints the metrics as one
 // JSON object on stdout. Without either it prints a short summary.
@@ -25,7 +32,10 @@
 #include <stdexcept>
 #include <string>
 
+#include <unistd.h>
+
 #include "closed_loop.hpp"
+#include "pinnpid/realtime.hpp"
 
 namespace {
 
@@ -35,7 +45,7 @@ void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|pinn-mpc|nominal-mpc [--model FILE]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
-         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--estimator L,LD]\n         [--fault KIND@START+STEPS ...] [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--estimator L,LD]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -59,7 +69,9 @@ Eigen::VectorXd parse_vector(const std::string& flag, const std::string& text) {
 int main(int argc, char** argv) {
   try {
     std::string scenario_name, out_dir;
-    bool json = false;
+    bool json = false, realtime = false, realtime_options = false;
+    pinnpid::RealtimeSettings realtime_settings;
+    realtime_settings.cpu = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN)) - 1;
     RunOptions options;
     options.controller.clear();
     for (int i = 1; i < argc; ++i) {
@@ -92,6 +104,15 @@ int main(int argc, char** argv) {
       else if (flag == "--derivative") options.derivative = value();
       else if (flag == "--quadrature") options.quadrature = value();
       else if (flag == "--horizon") options.horizon = static_cast<int>(parse_double(flag, value()));
+      else if (flag == "--realtime") realtime = true;
+      else if (flag == "--cpu") {
+        realtime_settings.cpu = static_cast<int>(parse_double(flag, value()));
+        realtime_options = true;
+      } else if (flag == "--priority") {
+        realtime_settings.priority = static_cast<int>(parse_double(flag, value()));
+        realtime_options = true;
+      }
+      else if (flag == "--period-us") options.period_us = parse_double(flag, value());
       else if (flag == "--out") out_dir = value();
       else if (flag == "--json") json = true;
       else if (flag == "--help" || flag == "-h") {
@@ -106,6 +127,15 @@ int main(int argc, char** argv) {
     if (options.deterministic && options.max_iterations < 0 &&
         (options.controller == "adaptive")) {
       throw std::invalid_argument("--deterministic needs --max-iters (the iteration count replaces the time budget)");
+    }
+    if (realtime_options && !realtime) throw std::invalid_argument("--cpu and --priority need --realtime");
+    if (realtime) {
+      if (!(options.period_us > 0.0)) options.period_us = scenario.dt * 1e6;
+      const std::string error = pinnpid::enter_realtime(realtime_settings);
+      if (!error.empty()) {
+        std::cerr << "pinnpid-sim: --realtime: " << error << "\n";
+        return 3;
+      }
     }
     const RunResult result = run_scenario(scenario, options);
     const std::string metrics = metrics_json(result);
