@@ -14,6 +14,7 @@ option(PINNPID_BUILD_TESTS "Build the GoogleTest suite and register pytest" ON)
 option(PINNPID_BUILD_BENCH "Build the Google Benchmark executables" ON)
 option(PINNPID_BUILD_PYTHON "Build the pybind11 module" ON)
 option(PINNPID_BUILD_BASELINES "Build the Ipopt optimal-control baselines and their tests (needs Ipopt)" ON)
+option(PINNPID_NESTED_SUITES "Register the tests that build the project again in nested trees (baseline ISA, sanitizers)" ON)
 set(PINNPID_ARCH_FLAGS "auto" CACHE STRING
     "Target-ISA flags for the project's own binaries ('auto' = -march=x86-64-v3 on x86-64 CPUs with AVX2+FMA, none elsewhere)")
 set(PINNPID_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH

@@ -18,9 +18,7 @@ if [[ "${1:-}" == "--sanitize" ]]; then
       -DPINNPID_SANITIZE=address,undefined -DPINNPID_BUILD_PYTHON=OFF -DPINNPID_BUILD_BENCH=OFF
   fi
   cmake --build "$SAN" -j "$JOBS"
-  # halt_on_error: any report fails the test. Leak checking stays on.
-  export ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_stack_use_after_return=1"
-  export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
+  source "$ROOT/tools/sanitizer_env.sh"
   # Left out: the timing tests (sanitized code is several times slower), the fuzzer, the
   # ThreadSanitizer check and the installed-package test (they build their own binaries), and
   # the instruction counts (valgrind cannot run ASan binaries; the qemu count builds its own).

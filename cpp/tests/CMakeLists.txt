@@ -6,8 +6,11 @@ include(GoogleTest)
 # can find committed models and the optional ../shared peer data.
 # TIMING: real-clock tests, labelled "timing" and run alone (RUN_SERIAL), so that the rest of
 # the suite does not compete for the cores while they measure.
+# CI_SANITIZE: also built and run under ASan + UBSan by Sanitizers.CoreSuitesUnderAsanAndUbsan
+# (integration/tests.cmake), labelled "ci_sanitize"; the binary is listed in the global
+# property PINNPID_CI_SANITIZE_TARGETS.
 function(pinnpid_add_gtest name)
-  cmake_parse_arguments(ARG "TIMING" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "TIMING;CI_SANITIZE" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE pinnpid::pinnpid pinnpid_project_flags GTest::gtest_main ${ARG_LIBS})
   target_compile_definitions(${name} PRIVATE
@@ -16,6 +19,9 @@ function(pinnpid_add_gtest name)
     PINNPID_BINARY_DIR="${PROJECT_BINARY_DIR}")
   if(ARG_TIMING)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS timing RUN_SERIAL TRUE)
+  elseif(ARG_CI_SANITIZE)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS ci_sanitize)
+    set_property(GLOBAL APPEND PROPERTY PINNPID_CI_SANITIZE_TARGETS ${name})
   else()
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
   endif()

@@ -2,7 +2,7 @@
 # allocations, time budget, bad inputs.
 set(_pinnpid_controller_tests ${CMAKE_CURRENT_LIST_DIR})
 
-pinnpid_add_gtest(pinnpid_controller_tests SOURCES
+pinnpid_add_gtest(pinnpid_controller_tests CI_SANITIZE SOURCES
   ${_pinnpid_controller_tests}/gradient_test.cpp)
 target_include_directories(pinnpid_controller_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 
@@ -13,7 +13,7 @@ if(PINNPID_BUILD_BASELINES)
 endif()
 
 # Its own binary: it replaces the global allocation functions and redefines eigen_assert.
-pinnpid_add_gtest(pinnpid_controller_allocation_tests SOURCES ${_pinnpid_controller_tests}/allocation_test.cpp)
+pinnpid_add_gtest(pinnpid_controller_allocation_tests CI_SANITIZE SOURCES ${_pinnpid_controller_tests}/allocation_test.cpp)
 target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp
   ${_pinnpid_controller_tests}/copy_safety_test.cpp

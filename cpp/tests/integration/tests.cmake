@@ -33,17 +33,32 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
   endif()
 endif()
 
-# The C++ suite built for baseline x86-64 (no ISA flags), where the main build has some.
-if(PINNPID_RESOLVED_ARCH_FLAGS AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND NOT PINNPID_SANITIZE)
-  cmake_host_system_information(RESULT _pinnpid_cores QUERY NUMBER_OF_LOGICAL_CORES)
-  add_test(NAME BaselineIsa.CppSuitePassesWithoutArchFlags
-    COMMAND ${CMAKE_COMMAND}
-      -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
-      -DWORK_DIR=${PROJECT_BINARY_DIR}/baseline-isa
-      -DGENERATOR=${CMAKE_GENERATOR}
-      -DSHARED_DIR=${PINNPID_SHARED_DIR}
-      -DBASELINES=${PINNPID_BUILD_BASELINES}
-      -DJOBS=${_pinnpid_cores}
-      -P ${CMAKE_CURRENT_LIST_DIR}/baseline_isa_test.cmake)
-  set_tests_properties(BaselineIsa.CppSuitePassesWithoutArchFlags PROPERTIES TIMEOUT 3000)
+# The same project in build trees of their own (nested_suite_test.cmake), where the main
+# build cannot show it:
+cmake_host_system_information(RESULT _pinnpid_cores QUERY NUMBER_OF_LOGICAL_CORES)
+function(pinnpid_add_nested_suite name work_dir configure sanitize targets ctest_args)
+  add_test(NAME ${name}
+    COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DWORK_DIR=${PROJECT_BINARY_DIR}/${work_dir}
+      -DGENERATOR=${CMAKE_GENERATOR} -DJOBS=${_pinnpid_cores} "-DCONFIGURE=${configure}" "-DSANITIZE=${sanitize}"
+      "-DTARGETS=${targets}" "-DCTEST=${ctest_args}" -DSANITIZER_ENV=${PROJECT_SOURCE_DIR}/tools/sanitizer_env.sh
+      -P ${CMAKE_CURRENT_FUNCTION_LIST_DIR}/nested_suite_test.cmake)
+  set_tests_properties(${name} PROPERTIES TIMEOUT 3000)
+endfunction()
+set(_pinnpid_nested_common "PINNPID_BUILD_PYTHON=OFF,PINNPID_BUILD_BENCH=OFF,PINNPID_BUILD_BASELINES=${PINNPID_BUILD_BASELINES},PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}")
+if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
+  # - the C++ suite for baseline x86-64 (no ISA flags: SSE2, no AVX, no FMA contraction), the
+  #   build a user who sets no flags or ships a generic binary gets. Left out there: the timing
+  #   tests (their bounds are for the main build) and the tests that build their own binaries.
+  if(PINNPID_RESOLVED_ARCH_FLAGS AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+    pinnpid_add_nested_suite(BaselineIsa.CppSuitePassesWithoutArchFlags baseline-isa
+      "CMAKE_BUILD_TYPE=Release,PINNPID_ARCH_FLAGS=,${_pinnpid_nested_common}" "" ""
+      "-LE,timing,-E,consumer_project|WeightFileFuzzer|ThreadSanitizer|Embedded\\.")
+  endif()
+  # - the controller, weight-file, MLP and fault-injection suites under ASan + UBSan (the binaries
+  #   marked CI_SANITIZE), within CI's time; tools/test.sh --sanitize runs the whole C++ suite so.
+  get_property(_pinnpid_sanitize_targets GLOBAL PROPERTY PINNPID_CI_SANITIZE_TARGETS)
+  string(REPLACE ";" "," _pinnpid_sanitize_targets "${_pinnpid_sanitize_targets}")
+  pinnpid_add_nested_suite(Sanitizers.CoreSuitesUnderAsanAndUbsan sanitize-core
+    "CMAKE_BUILD_TYPE=RelWithDebInfo,${_pinnpid_nested_common}" "address,undefined"
+    "${_pinnpid_sanitize_targets}" "-L,ci_sanitize")
 endif()

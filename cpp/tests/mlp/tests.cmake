@@ -3,7 +3,7 @@
 set(_pinnpid_mlp_tests ${CMAKE_CURRENT_LIST_DIR})
 set(_pinnpid_test_data ${PROJECT_SOURCE_DIR}/cpp/tests/data)
 
-pinnpid_add_gtest(pinnpid_mlp_tests SOURCES
+pinnpid_add_gtest(pinnpid_mlp_tests CI_SANITIZE SOURCES
   ${_pinnpid_mlp_tests}/mlp_evaluation_test.cpp
   ${_pinnpid_mlp_tests}/mlp_kernels_test.cpp
   ${_pinnpid_mlp_tests}/weight_file_test.cpp
@@ -11,7 +11,7 @@ pinnpid_add_gtest(pinnpid_mlp_tests SOURCES
   ${_pinnpid_mlp_tests}/vector_jacobian_product_test.cpp)
 
 # Its own binary: it replaces the global allocation functions and redefines eigen_assert.
-pinnpid_add_gtest(pinnpid_mlp_allocation_tests SOURCES ${_pinnpid_mlp_tests}/mlp_allocation_test.cpp)
+pinnpid_add_gtest(pinnpid_mlp_allocation_tests CI_SANITIZE SOURCES ${_pinnpid_mlp_tests}/mlp_allocation_test.cpp)
 target_include_directories(pinnpid_mlp_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 
 # Generated headers: <fixture>.pinn -> generated_models/<name>.hpp.

@@ -1,5 +1,5 @@
 # Reliability: corrupted weight files (every byte), and (with clang) the loader fuzzer.
-pinnpid_add_gtest(pinnpid_reliability_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/byte_flip_test.cpp)
+pinnpid_add_gtest(pinnpid_reliability_tests CI_SANITIZE SOURCES ${CMAKE_CURRENT_LIST_DIR}/byte_flip_test.cpp)
 
 # libFuzzer on the loader for a bounded time (built with clang at test time; skipped without).
 add_test(NAME WeightFileFuzzer.SixtySecondsWithoutFinding
