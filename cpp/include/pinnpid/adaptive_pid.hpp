@@ -95,7 +95,12 @@ class AdaptivePid {
   AdaptivePid(const Model& model, const Settings& settings, const Constraint& constraint = Constraint())
       : model_(&model), settings_(settings) {
     error_ = check(settings_);
-    if (!error_) problem_.configure(*model_, settings_, constraint);
+    if (!error_) {
+      problem_.configure(*model_, settings_, constraint);
+      if (settings_.gain_regularization == GainRegularization::kTowardsInitialGains) {
+        for (int a = 0; a < gain_count(); ++a) problem_.gain_centre()[a] = initial_gain(a);
+      }
+    }
     if (!error_ && Constraint::kActive && !initial_gains_feasible()) {
       error_ = "the initial gains (initial_gains, or the centre of the gain box) must satisfy the constraint g(F) > 0";
     }
@@ -281,6 +286,17 @@ class AdaptivePid {
       return "the weights Q, Q_T and R must be finite and non-negative";
     }
     if (!(s.regularization_weight >= Scalar(0))) return "regularization_weight must be non-negative";
+    if (!(s.input_rate_weight.array() >= Scalar(0)).all() || !s.input_rate_weight.allFinite()) {
+      return "input_rate_weight must be finite and non-negative";
+    }
+    if (!(s.gain_smoothness_weight >= Scalar(0)) || !std::isfinite(static_cast<double>(s.gain_smoothness_weight))) {
+      return "gain_smoothness_weight must be finite and non-negative";
+    }
+    if (s.gain_regularization != GainRegularization::kTowardsZero &&
+        s.gain_regularization != GainRegularization::kTowardsInitialGains &&
+        s.gain_regularization != GainRegularization::kTowardsLastGains) {
+      return "gain_regularization must be one of the GainRegularization values";
+    }
     if (s.saturation == InputSaturation::kSmooth && !(s.saturation_width > Scalar(0))) {
       return "saturation_width must be positive for kSmooth";
     }
@@ -334,6 +350,10 @@ class AdaptivePid {
   void prepare_initial_conditions(const State& measured) noexcept {
     const auto& columns = problem_.reference();
     problem_.initial_state() = measured;
+    problem_.previous_input() = input_previous_;
+    if (settings_.gain_regularization == GainRegularization::kTowardsLastGains) {
+      for (int a = 0; a < gain_count(); ++a) problem_.gain_centre()[a] = last_good_gains_(a);
+    }
     const Scalar dt = settings_.dt;
     if (!has_previous_) {
       // e_deri_0 = (x_ref_0 - x_ref_init) / dT - d/dt phi(0, x_0, u_init), with u_init the

@@ -76,6 +76,13 @@ enum class ModelDerivative : int {
   kVectorJacobianProduct = 1,
 };
 
+// What the gain regulariser Theta pulls the gains towards: ||F - F_c||^2.
+enum class GainRegularization : int {
+  kTowardsZero = 0,          // F_c = 0: the paper's ||F||^2
+  kTowardsInitialGains = 1,  // F_c = initial_gains (or the centre of the gain box)
+  kTowardsLastGains = 2,     // F_c = the gains applied in the last good step
+};
+
 struct AdamSettings {
   double learning_rate = 1e-2;
   double beta1 = 0.9;
@@ -136,6 +143,13 @@ struct AdaptivePidSettings {
   InputVector input_weight = InputVector::Constant(Scalar(0.01));  // diagonal of R
   StateVector terminal_weight = StateVector::Ones();   // diagonal of Q_T
   Scalar regularization_weight = Scalar(1);           // mu
+  GainRegularization gain_regularization = GainRegularization::kTowardsZero;  // F_c of Theta
+  // Diagonal of S in the input-rate term (dT/2) sum_j (u_j - u_{j-1})' S (u_j - u_{j-1}),
+  // u_{-1} the input applied in the last interval. 0: the paper's problem, no rate term.
+  InputVector input_rate_weight = InputVector::Zero();
+  // Weight w of w sum_{j>=1} ||F_j - F_{j-1}||^2 across the per-step gain schedule (kPerStep
+  // only; the other schedules have one gain vector). 0: none.
+  Scalar gain_smoothness_weight = Scalar(0);
   StateVector reference_init = StateVector::Zero();    // x_ref_init of e_deri_0
 
   GainStructure gain_structure = GainStructure::kPerCoordinate;

@@ -148,6 +148,14 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "terminal_weight") s.terminal_weight = vector_from(v, N, key);
     else if (key == "regularization_weight") s.regularization_weight = real();
     else if (key == "reference_init") s.reference_init = vector_from(v, N, key);
+    else if (key == "input_rate_weight") s.input_rate_weight = vector_from(v, M, key);
+    else if (key == "gain_smoothness_weight") s.gain_smoothness_weight = real();
+    else if (key == "gain_regularization") {
+      s.gain_regularization = enum_from<GainRegularization>(
+          v, key, {{"towards_zero", GainRegularization::kTowardsZero},
+                   {"towards_initial_gains", GainRegularization::kTowardsInitialGains},
+                   {"towards_last_gains", GainRegularization::kTowardsLastGains}});
+    }
     else if (key == "gain_structure") {
       s.gain_structure = enum_from<GainStructure>(v, key, {{"per_coordinate", GainStructure::kPerCoordinate},
                                                            {"full_matrix", GainStructure::kFullMatrix}});

@@ -62,6 +62,12 @@ DerivativeSignal parse_derivative(const std::string& name) {
   if (name == "velocity-error") return DerivativeSignal::kVelocityError;
   throw std::invalid_argument("unknown derivative signal '" + name + "' (error-difference, velocity-error)");
 }
+GainRegularization parse_gain_centre(const std::string& name) {
+  if (name == "zero") return GainRegularization::kTowardsZero;
+  if (name == "initial" || name == "fixed") return GainRegularization::kTowardsInitialGains;
+  if (name == "last") return GainRegularization::kTowardsLastGains;
+  throw std::invalid_argument("unknown gain centre '" + name + "' (zero, initial, fixed, last)");
+}
 Quadrature parse_quadrature(const std::string& name) {
   if (name == "trapezoid") return Quadrature::kTrapezoid;
   if (name == "simpson") return Quadrature::kSimpson;
@@ -84,7 +90,8 @@ class AdaptiveLoop : public LoopController {
     s.input_box.upper = sc.input_upper;
     s.gain_lower = sc.gain_lower;
     s.gain_upper = sc.gain_upper;
-    if (fixed) s.initial_gains = sc.fixed_gains;
+    // --gain-centre fixed: start from, and regularise towards, the scenario's fixed PID gains.
+    if (fixed || options.gain_centre == "fixed") s.initial_gains = sc.fixed_gains;
     s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
     s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
     if (options.budget_us > 0.0) s.budget_us = options.budget_us;
@@ -93,6 +100,9 @@ class AdaptiveLoop : public LoopController {
     s.derivative_signal = parse_derivative(options.derivative);
     s.quadrature = parse_quadrature(options.quadrature);
     s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
+    s.input_rate_weight.setConstant(options.input_rate_weight);
+    s.gain_regularization = parse_gain_centre(options.gain_centre);
+    s.gain_smoothness_weight = options.gain_smoothness;
     if (options.estimator_state_gain >= 0.0) {
       s.estimator.enabled = true;
       s.estimator.state_gain.setConstant(options.estimator_state_gain);

@@ -47,6 +47,12 @@ struct RunOptions {
   std::string quadrature = "trapezoid";        // trapezoid | simpson
   int horizon = -1;                             // < 0: the scenario's
   double regularization = -1.0;                 // mu of Theta; < 0: the scenario's
+  // The terms beyond the paper (AdaptivePidSettings): S on every input, the centre of Theta
+  // (zero | initial | last | fixed: initial gains = the scenario's fixed PID gains), the
+  // smoothness weight across the per-step gain schedule.
+  double input_rate_weight = 0.0;
+  std::string gain_centre = "zero";
+  double gain_smoothness = 0.0;
   // Whether the controller sees the future reference over its horizon (preview) or only the
   // current one, held (a PID without knowledge of the schedule).
   bool preview = false;

@@ -4,7 +4,8 @@
 //               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
-//               [--horizon N] [--mu MU] [--preview] [--estimator L,LD] [--fault KIND@START+STEPS ...]
+//               [--horizon N] [--mu MU] [--input-rate S] [--gain-centre zero|initial|fixed|last]
+//               [--gain-smoothness W] [--preview] [--estimator L,LD] [--fault KIND@START+STEPS ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
 // --preview shows the controllers the future reference over their horizon; by default they
@@ -45,7 +46,8 @@ void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|pinn-mpc|nominal-mpc [--model FILE]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
-         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--preview] [--estimator L,LD]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
+         "         [--gain-centre zero|initial|fixed|last] [--gain-smoothness W] [--preview] [--estimator L,LD]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -91,6 +93,9 @@ int main(int argc, char** argv) {
       else if (flag == "--deterministic") options.deterministic = true;
       else if (flag == "--preview") options.preview = true;
       else if (flag == "--mu") options.regularization = parse_double(flag, value());
+      else if (flag == "--input-rate") options.input_rate_weight = parse_double(flag, value());
+      else if (flag == "--gain-centre") options.gain_centre = value();
+      else if (flag == "--gain-smoothness") options.gain_smoothness = parse_double(flag, value());
       else if (flag == "--fault") options.faults.push_back(parse_fault(value()));
       else if (flag == "--estimator") {
         const Eigen::VectorXd gains = parse_vector(flag, value());

@@ -45,11 +45,16 @@ template <class Model, class Settings, class Constraint = pinnpid::NoGainConstra
 void expect_allocation_free(const Model& model, Settings settings, typename Settings::StateVector x0,
                             typename Settings::StateVector target, const char* what) {
   for (GainSchedule schedule : {GainSchedule::kHeld, GainSchedule::kPerStep, GainSchedule::kOneStepAhead}) {
-    for (int variant = 0; variant < 3; ++variant) {
+    for (int variant = 0; variant < 4; ++variant) {
       const bool deterministic = variant != 1;
       settings.gain_schedule = schedule;
       settings.deterministic = deterministic;
       settings.estimator.enabled = variant == 2;  // with the state estimator
+      // With the terms beyond the paper: input rate, Theta towards the last gains, smoothness.
+      settings.input_rate_weight.setConstant(variant == 3 ? 1 : 0);
+      settings.gain_regularization = variant == 3 ? pinnpid::GainRegularization::kTowardsLastGains
+                                                  : pinnpid::GainRegularization::kTowardsZero;
+      settings.gain_smoothness_weight = variant == 3 ? 0.1f : 0.0f;
       settings.estimator.state_gain.setConstant(0.5);
       settings.estimator.disturbance_gain.setConstant(0.1);
       settings.max_iterations = 10;

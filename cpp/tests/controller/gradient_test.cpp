@@ -1,7 +1,8 @@
 // The adjoint gradient of the horizon cost against central finite differences of the same cost
 // (double, relative error <= 1e-6 in the max norm) on the committed models: both gain schedules
 // and the one-step-ahead variant, both quadratures, with and without active saturation, with
-// the barrier on.
+// the barrier on; and with the terms beyond the paper (input rate, gain regulariser towards
+// the initial gains, smoothness across the gain schedule, a non-zero previous input).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -40,6 +41,7 @@ struct Case {
   InputSaturation saturation;
   bool saturating;  // choose errors and gains that drive the input into saturation
   std::string name;
+  bool extra_terms = false;  // input rate, regulariser centre, gain smoothness (set_extra_terms)
 };
 
 std::vector<Case> cases() {
@@ -52,9 +54,24 @@ std::vector<Case> cases() {
                                (quadrature == Quadrature::kTrapezoid ? "Trapezoid" : "Simpson");
       all.push_back({schedule, quadrature, InputSaturation::kSmooth, true, base + "SmoothSaturating"});
       all.push_back({schedule, quadrature, InputSaturation::kHard, false, base + "HardUnsaturated"});
+      if (quadrature == Quadrature::kTrapezoid) {
+        all.push_back({schedule, quadrature, InputSaturation::kSmooth, true, base + "SmoothSaturatingExtraTerms", true});
+        all.push_back({schedule, quadrature, InputSaturation::kHard, false, base + "HardUnsaturatedExtraTerms", true});
+      }
     }
   }
   return all;
+}
+
+// The terms beyond the paper's (P6), with weights large enough to matter in the gradient:
+// S (input rate) from a non-zero previous input, Theta centred on the initial gains, and the
+// smoothness of the per-step schedule.
+template <class Settings>
+void set_extra_terms(Settings& s, double previous_input) {
+  s.input_rate_weight.setConstant(1.0);
+  s.gain_smoothness_weight = 0.3;
+  s.gain_regularization = pinnpid::GainRegularization::kTowardsInitialGains;
+  s.initial_input.setConstant(previous_input);
 }
 
 // Max-norm relative error of `gradient` against central differences of controller.cost().
@@ -120,6 +137,7 @@ TEST_P(ManipulatorGradient, MatchesCentralDifferencesWithBarrier) {
   settings.quadrature = c.quadrature;
   settings.saturation = c.saturation;
   settings.deterministic = true;
+  if (c.extra_terms) set_extra_terms(settings, 0.2);
   const GainEnergyConstraint constraint;
   pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20, GainEnergyConstraint> controller(model.net, settings,
                                                                                                   constraint);
@@ -162,6 +180,7 @@ TEST_P(MsdGradient, MatchesCentralDifferencesWithRouthHurwitzBarrier) {
   settings.quadrature = c.quadrature;
   settings.saturation = c.saturation;
   settings.deterministic = true;
+  if (c.extra_terms) set_extra_terms(settings, -0.3);
   pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz> controller(
       model.net, settings, pinnpid::MsdRouthHurwitz{});
   std::mt19937 rng(11);

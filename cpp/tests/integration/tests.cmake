@@ -54,8 +54,10 @@ if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
       "CMAKE_BUILD_TYPE=Release,PINNPID_ARCH_FLAGS=,${_pinnpid_nested_common}" "" ""
       "-LE,timing,-E,consumer_project|WeightFileFuzzer|ThreadSanitizer|Embedded\\.")
   endif()
-  # - the controller, weight-file, MLP and fault-injection suites under ASan + UBSan (the binaries
-  #   marked CI_SANITIZE), within CI's time; tools/test.sh --sanitize runs the whole C++ suite so.
+  # - the controller (its fault-handling tests included), weight-file and MLP suites under ASan +
+  #   UBSan (the binaries marked CI_SANITIZE), within CI's time. The closed-loop fault injection
+  #   is left out here (15 CPU minutes instrumented, with CVODE); tools/test.sh --sanitize runs
+  #   the whole C++ suite so.
   get_property(_pinnpid_sanitize_targets GLOBAL PROPERTY PINNPID_CI_SANITIZE_TARGETS)
   string(REPLACE ";" "," _pinnpid_sanitize_targets "${_pinnpid_sanitize_targets}")
   pinnpid_add_nested_suite(Sanitizers.CoreSuitesUnderAsanAndUbsan sanitize-core

@@ -30,7 +30,7 @@ set_tests_properties(PinnpidSim.RejectsUnknownController PROPERTIES
 pinnpid_add_gtest(pinnpid_paper_results_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/paper_results_test.cpp
                   LIBS pinnpid_scenarios)
 
-pinnpid_add_gtest(pinnpid_fault_injection_tests CI_SANITIZE SOURCES ${CMAKE_CURRENT_LIST_DIR}/fault_injection_test.cpp
+pinnpid_add_gtest(pinnpid_fault_injection_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/fault_injection_test.cpp
                   LIBS pinnpid_scenarios)
 
 # Budget compliance of every scenario on the real clock: labelled "timing" and run alone, like

@@ -7,13 +7,17 @@
 //   x_{j+1} = phi(dT, x_j, u_j)
 //   e_int_{j+1} = e_int_j + dT r_j - sum_q w_q phi(tau_q, x_j, u_j)   (quadrature, phi(0) = x_j)
 //   e_deri_{j+1} = (e_{j+1} - e_j) / dT
-// Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T, with
-// Theta(F) = ||F||^2 - (1/rho) log g(F) when a constraint is active.
+// Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j + du_j'S du_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T
+//          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
+// with du_j = u_j - u_{j-1} (u_{-1} the input applied in the last interval) and
+// Theta(F) = ||F - F_c||^2 - (1/rho) log g(F) when a constraint is active (F_c: the centre of
+// GainRegularization). S = 0, w = 0 and F_c = 0 give the paper's (P6).
 //
 // Adjoint: with (gx, gi, gd) = dC/d(x_{j+1}, e_int_{j+1}, e_deri_{j+1}), the adjoint of the
 // model output phi(dT) is gy = gx - gd/dT - w_end gi, and
 //   dC/dx_j     = A_j' gy + gd/dT - w_0 gi - dT Q e_j - gE_e
-//   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d,   dC/du_j = B_j' gy + dT R u_j (+ midpoint)
+//   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d,
+//   dC/du_j = B_j' gy + dT R u_j + dT S (du_j - du_{j+1}) (+ midpoint; du_T = 0)
 //   dC/dv_j = sat'(v_j) dC/du_j,  gE = F_j' dC/dv_j,  dC/dF_j = dC/dv_j E_j' + mu dTheta/dF_j
 // where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian.
 #pragma once
@@ -83,6 +87,10 @@ class HorizonProblem {
                                                             : settings.terminal_weight;
     r_ = settings.input_weight;
     mu_ = settings.regularization_weight;
+    rate_weight_ = settings.input_rate_weight;
+    rate_active_ = (rate_weight_.array() != Scalar(0)).any();
+    smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
+    gain_centre_.fill(Scalar(0));
     quadrature_ = settings.quadrature;
     saturation_ = settings.saturation;
     use_vjp_ = kHasVjp && settings.model_derivative == ModelDerivative::kVectorJacobianProduct;
@@ -139,6 +147,10 @@ class HorizonProblem {
   State& initial_integral() noexcept { return ei_[0]; }
   State& initial_derivative() noexcept { return ed_[0]; }
   ReferenceColumns& reference() noexcept { return reference_; }
+  // u_{-1} of the input-rate term: the input applied in the last interval.
+  InputVector& previous_input() noexcept { return u_previous_; }
+  // F_c of Theta, gains() entries (zero after configure()).
+  Scalar* gain_centre() noexcept { return gain_centre_.data(); }
 
   // PID output v = F E for the gains `gains` (one gain vector) and the error vector E.
   void pid_output(const Scalar* gains, const ErrorVector& error, InputVector& v) const noexcept {
@@ -155,9 +167,10 @@ class HorizonProblem {
   // Theta(F) for one gain vector (+inf outside the constraint), and its gradient if asked.
   Scalar regularizer(const Scalar* gains, Scalar inverse_rho, Scalar* gradient) const noexcept {
     Scalar theta = Scalar(0);
-    for (int a = 0; a < gains_; ++a) theta += gains[a] * gains[a];
-    if (gradient) {
-      for (int a = 0; a < gains_; ++a) gradient[a] = Scalar(2) * gains[a];
+    for (int a = 0; a < gains_; ++a) {
+      const Scalar d = gains[a] - gain_centre_[static_cast<std::size_t>(a)];
+      theta += d * d;
+      if (gradient) gradient[a] = Scalar(2) * d;
     }
     if (Constraint::kActive) {
       std::array<Scalar, static_cast<std::size_t>(kMaxGains)> dg{};
@@ -214,6 +227,10 @@ class HorizonProblem {
       e_[s + 1] = reference_.col(j + 1) - x_[s + 1];
       ed_[s + 1] = (e_[s + 1] - e_[s]) / dt_;
       cost += half * dt_ * (e_[s].dot(q_.cwiseProduct(e_[s])) + u_[s].dot(r_.cwiseProduct(u_[s])));
+      if (rate_active_) {
+        const InputVector du = u_[s] - (j == 0 ? u_previous_ : u_[s - 1]);
+        cost += half * dt_ * du.dot(rate_weight_.cwiseProduct(du));
+      }
       if (schedule_ == GainSchedule::kPerStep || j == 0) {
         const Scalar theta = regularizer(gains, inverse_rho, nullptr);
         cost += mu_ * theta * (schedule_ == GainSchedule::kPerStep ? Scalar(1) : Scalar(horizon_));
@@ -221,6 +238,12 @@ class HorizonProblem {
     }
     const std::size_t t_end = static_cast<std::size_t>(horizon_);
     cost += half * e_[t_end].dot(q_terminal_.cwiseProduct(e_[t_end]));
+    for (int k = 1; smoothness_ != Scalar(0) && k < gain_vectors(); ++k) {
+      for (int a = 0; a < gains_; ++a) {
+        const Scalar d = values[k * gains_ + a] - values[(k - 1) * gains_ + a];
+        cost += smoothness_ * d * d;
+      }
+    }
     if (with_gradient) adjoint(values, inverse_rho, gradient);
     return cost;
   }
@@ -257,6 +280,10 @@ class HorizonProblem {
       State gdj = State::Zero();
       gxj -= dt_ * q_.cwiseProduct(e_[s]);
       gu += dt_ * r_.cwiseProduct(u_[s]);
+      if (rate_active_) {
+        gu += dt_ * rate_weight_.cwiseProduct(u_[s] - (j == 0 ? u_previous_ : u_[s - 1]));
+        if (j + 1 < horizon_) gu -= dt_ * rate_weight_.cwiseProduct(u_[s + 1] - u_[s]);
+      }
       const InputVector gv = slope_[s].cwiseProduct(gu);
       Scalar* grad_gains = gradient + (schedule_ == GainSchedule::kPerStep ? j * gains_ : 0);
       const Scalar* gains = gains_of(values, j);
@@ -279,6 +306,13 @@ class HorizonProblem {
     for (int k = 0; k < vectors; ++k) {
       regularizer(values + k * gains_, inverse_rho, dtheta.data());
       for (int a = 0; a < gains_; ++a) gradient[k * gains_ + a] += mu_ * repeat * dtheta[static_cast<std::size_t>(a)];
+    }
+    for (int k = 1; smoothness_ != Scalar(0) && k < vectors; ++k) {
+      for (int a = 0; a < gains_; ++a) {
+        const Scalar d = Scalar(2) * smoothness_ * (values[k * gains_ + a] - values[(k - 1) * gains_ + a]);
+        gradient[k * gains_ + a] += d;
+        gradient[(k - 1) * gains_ + a] -= d;
+      }
     }
   }
 
@@ -334,6 +368,11 @@ class HorizonProblem {
   State q_terminal_ = State::Zero();
   InputVector r_ = InputVector::Zero();
   Scalar mu_ = Scalar(1);
+  InputVector rate_weight_ = InputVector::Zero();
+  bool rate_active_ = false;
+  Scalar smoothness_ = Scalar(0);
+  InputVector u_previous_ = InputVector::Zero();
+  std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
   InputVector input_lower_ = InputVector::Zero();
