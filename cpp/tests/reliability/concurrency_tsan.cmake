@@ -1,22 +1,8 @@
 # ctest script: builds concurrency_check with clang's ThreadSanitizer and runs it; a data race is
 # a failure. Exits 77 (ctest: skipped) when clang or its TSan runtime is missing.
 # -D: SOURCE_DIR, WORK_DIR, MODEL, STEPS
-find_program(CLANGXX NAMES clang++ clang++-19 clang++-16 clang++-15 clang++-14)
-if(NOT CLANGXX)
-  message("SKIP: no clang++ found (tools/setup.sh installs clang and libclang-rt-dev)")
-  cmake_language(EXIT 77)
-endif()
-# Skip only where the runtime is missing: a one-line program must link with -fsanitize=thread.
-# (Matching the real build's log for "fsanitize=thread" would also skip on a compile error,
-# since every command line in the log contains the flag.)
-file(MAKE_DIRECTORY ${WORK_DIR})
-file(WRITE ${WORK_DIR}/probe.cpp "int main() { return 0; }\n")
-execute_process(COMMAND ${CLANGXX} -fsanitize=thread ${WORK_DIR}/probe.cpp -o ${WORK_DIR}/probe
-                RESULT_VARIABLE probed OUTPUT_VARIABLE probe_log ERROR_VARIABLE probe_log)
-if(NOT probed EQUAL 0)
-  message("SKIP: ${CLANGXX} cannot link -fsanitize=thread (install libclang-rt-dev)\n${probe_log}")
-  cmake_language(EXIT 77)
-endif()
+include(${CMAKE_CURRENT_LIST_DIR}/clang_sanitizer.cmake)
+pinnpid_require_clang(-fsanitize=thread "int main() { return 0; }\n")
 execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/reliability/concurrency -B ${WORK_DIR}/build
                         -G Ninja -DCMAKE_CXX_COMPILER=${CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
                         -DPINNPID_INCLUDE_DIR=${SOURCE_DIR}/cpp/include -DPINNPID_TEST_DIR=${SOURCE_DIR}/cpp/tests

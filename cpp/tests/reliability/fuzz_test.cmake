@@ -1,23 +1,9 @@
 # ctest script: builds the weight-file fuzzer with clang and runs it for SECONDS seconds on a
 # seed corpus of valid files. Exits 77 (ctest: skipped) when clang with libFuzzer is missing.
 # -D: SOURCE_DIR, WORK_DIR, SECONDS
-find_program(CLANGXX NAMES clang++ clang++-19 clang++-16 clang++-15 clang++-14)
-if(NOT CLANGXX)
-  message("SKIP: no clang++ found (tools/setup.sh installs clang and libclang-rt-dev)")
-  cmake_language(EXIT 77)
-endif()
-# Skip only where the runtime is missing: a one-function fuzz target must link. (Matching the
-# real build's log for "fsanitize=fuzzer" would also skip on a compile error, since every
-# command line in the log contains the flag.)
-file(MAKE_DIRECTORY ${WORK_DIR})
-file(WRITE ${WORK_DIR}/probe.cpp
-     "#include <cstddef>\n#include <cstdint>\nextern \"C\" int LLVMFuzzerTestOneInput(const uint8_t*, size_t) { return 0; }\n")
-execute_process(COMMAND ${CLANGXX} -fsanitize=fuzzer,address,undefined ${WORK_DIR}/probe.cpp -o ${WORK_DIR}/probe
-                RESULT_VARIABLE probed OUTPUT_VARIABLE probe_log ERROR_VARIABLE probe_log)
-if(NOT probed EQUAL 0)
-  message("SKIP: ${CLANGXX} has no libFuzzer runtime (install libclang-rt-dev)\n${probe_log}")
-  cmake_language(EXIT 77)
-endif()
+include(${CMAKE_CURRENT_LIST_DIR}/clang_sanitizer.cmake)
+pinnpid_require_clang(-fsanitize=fuzzer,address,undefined
+  "#include <cstddef>\n#include <cstdint>\nextern \"C\" int LLVMFuzzerTestOneInput(const uint8_t*, size_t) { return 0; }\n")
 execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/reliability/fuzz -B ${WORK_DIR}/build -G Ninja
                         -DCMAKE_CXX_COMPILER=${CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
                         -DPINNPID_INCLUDE_DIR=${SOURCE_DIR}/cpp/include
