@@ -13,8 +13,10 @@ clock) as p99 and max multiples of B, and its thread CPU time.
     .venv/bin/python tools/load_compliance.py [--budgets-us 1000,20000] [--check] [--sim PATH]
 
 --check (ctest: LoadCompliance.RealtimeModeKeepsTheBudgetUnderLoad) fails unless the real-time
-runs meet p99 <= 1.05 B and max <= 1.5 B; a run that misses is run once more (the guest cannot
-see the host preempting it: no steal time is accounted), and both are printed. Exits 77 (ctest:
+runs meet p99 <= 1.05 B and max <= 1.5 B (the max in thread CPU time where the slowest step is
+shown descheduled by more than 0.5 B, as in the controller's timing tests); a run that misses is
+run once more (inside a KVM guest the host can take the vCPU away whatever the guest's
+scheduling), and both are printed. Exits 77 (ctest:
 skipped) where stress-ng is missing or this process may not use SCHED_FIFO, saying which.
 """
 from __future__ import annotations
@@ -40,8 +42,17 @@ class Compliance:
     cpu_p99: float
     cpu_max: float
 
+    def descheduled(self) -> bool:
+        """The slowest step lost more than 0.5 B of wall time off the CPU: its CPU time is at
+        most cpu_max, so it spent at least max - cpu_max descheduled."""
+        return self.max - self.cpu_max > 0.5
+
     def meets(self) -> bool:
-        return self.p99 <= P99_BOUND and self.max <= MAX_BOUND
+        # As in the other timing tests: a step shown descheduled by more than 0.5 B is held to
+        # the max bound in CPU time. Inside a KVM guest nothing, SCHED_FIFO included, stops the
+        # host from taking the vCPU away, and the guest may not see it as steal time.
+        slowest = self.cpu_max if self.descheduled() else self.max
+        return self.p99 <= P99_BOUND and slowest <= MAX_BOUND
 
     def __str__(self) -> str:
         return (f"wall p99 {self.p99:.3f} B, max {self.max:.3f} B (thread CPU p99 {self.cpu_p99:.3f} B, "

@@ -1,9 +1,9 @@
 // Real-time setup of the calling thread for a control loop on Linux, and a periodic wake-up.
 //
 // A step that keeps its budget in CPU time can still miss it in wall time when the scheduler
-// gives its core to another process: measured on a 2-core machine with both cores busy, a 1 ms
-// budget saw wall-time p99 2.6 B and max 6.4 B without this, and p99 <= 1.05 B with it (README,
-// Reliability, for the command). enter_realtime() does what a control loop needs:
+// gives its core to another process (README, Reliability: what that costs on a busy machine,
+// with and without this, and the command that measures it). enter_realtime() does what a
+// control loop needs:
 //   - SCHED_FIFO at `priority`: no ordinary (CFS) process preempts the loop;
 //   - affinity to one CPU: no migration, the caches stay warm;
 //   - mlockall(MCL_CURRENT | MCL_FUTURE): no page fault on a page that was swapped or never
