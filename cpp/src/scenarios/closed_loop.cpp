@@ -320,8 +320,8 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
       for (int other : sc.controlled) largest = std::max(largest, std::fabs(target(other) - before(other)));
       const double size = target(c) - before(c);
       const double band = 0.02 * (std::fabs(size) > 1e-12 ? std::fabs(size) : largest);
-      double settled_at = kNaN, peak = 0.0, tail_sum = 0.0, after = 0.0, after5 = 0.0;
-      int tail_count = 0;
+      double settled_at = kNaN, peak = 0.0, tail_sum = 0.0, after = 0.0, after5 = 0.0, late_sum = 0.0;
+      int tail_count = 0, late_count = 0;
       for (int k = 0; k <= steps; ++k) {
         const TrajectoryRow& row = rows[static_cast<std::size_t>(k)];
         // Segment [t0, t1); the last one also holds the end state at t1 = duration.
@@ -338,6 +338,10 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
           tail_sum += std::fabs(e);
           ++tail_count;
         }
+        if (row.t >= t1 - 5.0 - 1e-9) {
+          late_sum += std::fabs(e);
+          ++late_count;
+        }
         if (row.t >= t0 + 2.0 - 1e-9) after = std::max(after, std::fabs(e));
         if (row.t >= t0 + 5.0 - 1e-9) after5 = std::max(after5, std::fabs(e));
       }
@@ -347,8 +351,16 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
       cm.steady_state_error.push_back(tail_count ? tail_sum / tail_count : kNaN);
       cm.max_error_after_2s.push_back(after);
       cm.max_error_after_5s.push_back(after5);
+      cm.late_error.push_back(late_count ? late_sum / late_count : kNaN);
     }
     m.coordinates.push_back(cm);
+  }
+  if (steps > 0) {
+    m.input_total_variation.assign(static_cast<std::size_t>(rows.front().input.size()), 0.0);
+    for (int k = 1; k < steps; ++k) {
+      const Eigen::VectorXd change = rows[static_cast<std::size_t>(k)].input - rows[static_cast<std::size_t>(k - 1)].input;
+      for (Eigen::Index i = 0; i < change.size(); ++i) m.input_total_variation[static_cast<std::size_t>(i)] += std::fabs(change(i));
+    }
   }
   std::vector<double> compute, cpu;
   for (int k = 0; k < steps; ++k) {

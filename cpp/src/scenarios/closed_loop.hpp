@@ -84,6 +84,7 @@ struct CoordinateMetrics {
   std::vector<double> steady_state_error;  // per segment: mean |e| over its last 2 s
   std::vector<double> max_error_after_2s;  // per segment: max |e| from 2 s after its start
   std::vector<double> max_error_after_5s;  // per segment: max |e| from 5 s after its start
+  std::vector<double> late_error;          // per segment: mean |e| over its last 5 s
   double iae = 0.0;
   double ise = 0.0;
 };
@@ -106,6 +107,8 @@ struct FaultMetrics {
 struct RunMetrics {
   std::vector<CoordinateMetrics> coordinates;
   std::map<std::string, double> status_share;
+  // Per input: sum_k |u_{k+1} - u_k| over the run (how much the actuator is moved).
+  std::vector<double> input_total_variation;
   double compute_median_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
   // Thread CPU time per step: the wall time less the time the thread was descheduled (and
   // the time the host preempted the virtual CPU, where the guest accounts steal time: this

@@ -94,10 +94,11 @@ std::string metrics_json(const RunResult& r) {
       << ", \"settling_time_s\": " << json_array(cm.settling_time) << ", \"overshoot\": " << json_array(cm.overshoot)
       << ", \"steady_state_error\": " << json_array(cm.steady_state_error)
       << ", \"max_error_after_2s\": " << json_array(cm.max_error_after_2s)
-      << ", \"max_error_after_5s\": " << json_array(cm.max_error_after_5s) << ", \"iae\": " << json_number(cm.iae)
+      << ", \"max_error_after_5s\": " << json_array(cm.max_error_after_5s)
+      << ", \"late_error\": " << json_array(cm.late_error) << ", \"iae\": " << json_number(cm.iae)
       << ", \"ise\": " << json_number(cm.ise) << "}";
   }
-  o << "], \"status_share\": {";
+  o << "], \"input_total_variation\": " << json_array(m.input_total_variation) << ", \"status_share\": {";
   first = true;
   for (const auto& [status, share] : m.status_share) {
     o << (first ? "" : ", ") << json_string(status) << ": " << json_number(share);

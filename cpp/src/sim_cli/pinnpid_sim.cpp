@@ -159,6 +159,13 @@ int main(int argc, char** argv) {
         for (double s : c.settling_time) std::printf(" %.3g", s);
         std::printf("\n");
       }
+      std::printf("  input total variation:");
+      for (double v : result.metrics.input_total_variation) std::printf(" %.4g", v);
+      std::printf("; mean |e| over the last 5 s of each segment:");
+      for (const CoordinateMetrics& c : result.metrics.coordinates) {
+        for (double v : c.late_error) std::printf(" %.2g", v);
+      }
+      std::printf("\n");
       std::printf("  compute per step [us]: median %.0f, p99 %.0f, max %.0f (thread CPU time: %.0f, %.0f, %.0f)\n",
                   result.metrics.compute_median_us, result.metrics.compute_p99_us, result.metrics.compute_max_us,
                   result.metrics.compute_cpu_median_us, result.metrics.compute_cpu_p99_us,

@@ -42,10 +42,9 @@ function(pinnpid_add_nested_suite name work_dir configure sanitize targets ctest
       -DGENERATOR=${CMAKE_GENERATOR} -DJOBS=${_pinnpid_cores} "-DCONFIGURE=${configure}" "-DSANITIZE=${sanitize}"
       "-DTARGETS=${targets}" "-DCTEST=${ctest_args}" -DSANITIZER_ENV=${PROJECT_SOURCE_DIR}/tools/sanitizer_env.sh
       -P ${CMAKE_CURRENT_FUNCTION_LIST_DIR}/nested_suite_test.cmake)
-  # The longest entries of the suite: COST makes ctest start them first (a fresh tree has no
-  # timing history), so that the short tests fill the other core meanwhile instead of the
-  # nested builds running alone at the end.
-  set_tests_properties(${name} PROPERTIES TIMEOUT 3000 COST 10000)
+  # No COST to start them first: measured, the two nested builds then compete with each other
+  # and the whole suite took 36.5 min instead of 31.5.
+  set_tests_properties(${name} PROPERTIES TIMEOUT 3000)
 endfunction()
 set(_pinnpid_nested_common "PINNPID_BUILD_PYTHON=OFF,PINNPID_BUILD_BENCH=OFF,PINNPID_BUILD_BASELINES=${PINNPID_BUILD_BASELINES},PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}")
 if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)

@@ -43,6 +43,7 @@ TEST(ScenarioMetrics, SettlingOvershootAndIntegralsOfAKnownTrajectory) {
     if (row.t >= 2.0 - 1e-9) x = std::fabs(row.t - 2.2) < 1e-9 ? 1.2 : (row.t < 2.6 - 1e-9 ? 0.9 : 1.0);
     row.x = vec2(x, 0.0);
     row.reference = sc.reference_at(row.t);
+    row.input = Eigen::VectorXd::Constant(1, k % 2 ? 0.5 : -0.5);  // a chattering input
     row.status = "converged";
     rows.push_back(row);
   }
@@ -59,6 +60,14 @@ TEST(ScenarioMetrics, SettlingOvershootAndIntegralsOfAKnownTrajectory) {
   EXPECT_NEAR(c.iae, 0.2 * (1 + 1 + 0.1 + 0.2 + 0.1), 1e-12);
   EXPECT_NEAR(c.ise, 0.2 * (1 + 1 + 0.01 + 0.04 + 0.01), 1e-12);
   EXPECT_NEAR(c.max_error_after_2s[1], 0.0, 1e-12);
+  // Mean |e| over the last 5 s of each segment (here the whole 2 s segments; the last one also
+  // holds the end row at 4 s): 2 / 10 rows, then 0.4 / 11 rows.
+  ASSERT_EQ(c.late_error.size(), 2u);
+  EXPECT_NEAR(c.late_error[0], 0.2, 1e-12);
+  EXPECT_NEAR(c.late_error[1], 0.4 / 11, 1e-12);
+  // The input jumps by 1 between each of the 20 steps' inputs: 19 changes.
+  ASSERT_EQ(m.input_total_variation.size(), 1u);
+  EXPECT_NEAR(m.input_total_variation[0], 19.0, 1e-12);
   EXPECT_NEAR(m.status_share.at("converged"), 1.0, 1e-12);
 }
 
