@@ -27,6 +27,16 @@ pinnpid::PinnModel<MsdNet<Scalar>> load_msd() {
   return pinnpid::load_pinn_model<MsdNet<Scalar>>(model_path("msd.pinn"));
 }
 
+// The committed double models, loaded once per test binary.
+inline const pinnpid::PinnModel<ManipulatorNet<double>>& manipulator_model() {
+  static const auto model = load_manipulator<double>();
+  return model;
+}
+inline const pinnpid::PinnModel<MsdNet<double>>& msd_model() {
+  static const auto model = load_msd<double>();
+  return model;
+}
+
 // The paper's regulation/servo settings of the manipulator.
 template <class Model>
 auto manipulator_settings(const Model& model) {

@@ -17,14 +17,8 @@ namespace {
 using Constrained = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::MsdRouthHurwitz>;
 using Manipulator = pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>>;
 
-const pinnpid::PinnModel<pinnpid_test::MsdNet<double>>& msd_model() {
-  static const auto model = pinnpid_test::load_msd<double>();
-  return model;
-}
-const pinnpid::PinnModel<pinnpid_test::ManipulatorNet<double>>& manipulator_model() {
-  static const auto model = pinnpid_test::load_manipulator<double>();
-  return model;
-}
+using pinnpid_test::manipulator_model;
+using pinnpid_test::msd_model;
 
 Constrained::Settings constrained_settings() {
   auto s = pinnpid_test::msd_settings(msd_model());

@@ -22,14 +22,8 @@ using pinnpid::Termination;
 using Manipulator = pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>>;
 using Msd = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>>;
 
-const pinnpid::PinnModel<pinnpid_test::ManipulatorNet<double>>& manipulator_model() {
-  static const auto model = pinnpid_test::load_manipulator<double>();
-  return model;
-}
-const pinnpid::PinnModel<pinnpid_test::MsdNet<double>>& msd_model() {
-  static const auto model = pinnpid_test::load_msd<double>();
-  return model;
-}
+using pinnpid_test::manipulator_model;
+using pinnpid_test::msd_model;
 
 Manipulator::Settings manipulator_settings() {
   auto s = pinnpid_test::manipulator_settings(manipulator_model());

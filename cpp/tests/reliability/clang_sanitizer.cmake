@@ -19,3 +19,20 @@ function(pinnpid_require_clang flags probe_source)
     cmake_language(EXIT 77)
   endif()
 endfunction()
+
+# Configures the CMake project in SOURCE (one of cpp/tests/reliability/*/) with CLANGXX into
+# ${WORK_DIR}/build and builds it; fails naming WHAT and the build log on an error.
+function(pinnpid_build_with_clang source what)
+  execute_process(COMMAND ${CMAKE_COMMAND} -S ${source} -B ${WORK_DIR}/build -G Ninja
+                          -DCMAKE_CXX_COMPILER=${CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
+                          -DPINNPID_INCLUDE_DIR=${SOURCE_DIR}/cpp/include -DPINNPID_TEST_DIR=${SOURCE_DIR}/cpp/tests
+                  RESULT_VARIABLE configured OUTPUT_QUIET)
+  if(NOT configured EQUAL 0)
+    message(FATAL_ERROR "configuring ${what} failed")
+  endif()
+  execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR}/build RESULT_VARIABLE built OUTPUT_VARIABLE log
+                  ERROR_VARIABLE log)
+  if(NOT built EQUAL 0)
+    message(FATAL_ERROR "building ${what} failed:\n${log}")
+  endif()
+endfunction()

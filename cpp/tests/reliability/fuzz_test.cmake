@@ -4,17 +4,7 @@
 include(${CMAKE_CURRENT_LIST_DIR}/clang_sanitizer.cmake)
 pinnpid_require_clang(-fsanitize=fuzzer,address,undefined
   "#include <cstddef>\n#include <cstdint>\nextern \"C\" int LLVMFuzzerTestOneInput(const uint8_t*, size_t) { return 0; }\n")
-execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/cpp/tests/reliability/fuzz -B ${WORK_DIR}/build -G Ninja
-                        -DCMAKE_CXX_COMPILER=${CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
-                        -DPINNPID_INCLUDE_DIR=${SOURCE_DIR}/cpp/include
-                RESULT_VARIABLE configured OUTPUT_QUIET)
-if(NOT configured EQUAL 0)
-  message(FATAL_ERROR "configuring the fuzzer failed")
-endif()
-execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR}/build RESULT_VARIABLE built OUTPUT_VARIABLE log ERROR_VARIABLE log)
-if(NOT built EQUAL 0)
-  message(FATAL_ERROR "building the fuzzer failed:\n${log}")
-endif()
+pinnpid_build_with_clang(${SOURCE_DIR}/cpp/tests/reliability/fuzz "the fuzzer")
 # Seed corpus: the committed models and fixtures, each in both modes (whole file; body only).
 file(REMOVE_RECURSE ${WORK_DIR}/corpus)
 file(MAKE_DIRECTORY ${WORK_DIR}/corpus)
