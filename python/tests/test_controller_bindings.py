@@ -84,9 +84,39 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
     # to the estimate, 0.2 of it to the disturbance of z, none to that of the velocity.
     assert second["disturbance"][0] != 0.0 and second["disturbance"][1] == 0.0
     assert 0.1 < second["predicted_states"][0][0] < 0.2
-    with pytest.raises(ValueError, match="estimator's state_gain and disturbance_gain must lie in"):
+    with pytest.raises(ValueError, match="estimator's state_gain, disturbance_gain and model_bias_gain must lie in"):
         pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_state_gain": [2.0, 0.5]})
     raw = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5)
     estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
                                      estimator=(0.02, 0.02))
     assert not np.array_equal(raw["input"], estimated["input"])
+
+
+def test_the_model_bias_is_learnt_from_the_innovation() -> None:
+    msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 3}
+    ctl = pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_model_bias_gain": [0.5, 0.0]})
+    np.testing.assert_array_equal(ctl.step(np.array([0.1, 0.0]), np.array([0.3, 0.0]))["model_bias"], [0.0, 0.0])
+    second = ctl.step(np.array([0.2, 0.0]), np.array([0.3, 0.0]))
+    # Half of the innovation of z goes to its bias, none to the velocity's; the state gain 1
+    # keeps the estimate at the measurement.
+    assert second["model_bias"][0] != 0.0 and second["model_bias"][1] == 0.0
+    assert second["predicted_states"][0][0] == pytest.approx(0.2, abs=1e-15)
+
+
+def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> None:
+    base = {"deterministic": True, "max_iterations": 5}
+    plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
+    for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)}):
+        assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
+    stable = pinnpid.run_scenario("msd-servo-stable", "adaptive", **base)
+    assert not np.array_equal(stable["gains"],
+                              pinnpid.run_scenario("msd-servo-stable", "adaptive", barrier=(1.0, 1.0), **base)["gains"])
+    fixed = pinnpid.run_scenario("msd-servo", "fixed", gains=[2.5, 1.5, 1.0])
+    np.testing.assert_array_equal(fixed["gains"][0], [2.5, 1.5, 1.0])
+    # "tuned" is the fixed PID with the scenario's tuned gains (tools/tune_fixed_pid.py).
+    tuned = pinnpid.run_scenario("msd-servo", "tuned")
+    again = pinnpid.run_scenario("msd-servo", "fixed", gains=tuned["gains"][0])
+    np.testing.assert_array_equal(tuned["input"], again["input"])
+    assert not np.array_equal(tuned["gains"][0], pinnpid.run_scenario("msd-servo", "fixed")["gains"][0])
+    with pytest.raises(ValueError, match=r"--gains needs 3 values \(2 given\)"):
+        pinnpid.run_scenario("msd-servo", "fixed", gains=[1.0, 2.0])

@@ -83,6 +83,8 @@ class AdaptivePid {
     // The output disturbance d of the state estimator after this step (zero without it); the
     // estimated state is predicted_states.col(0).
     State disturbance = State::Zero();
+    // The estimator's model bias w after this step (zero without it).
+    State model_bias = State::Zero();
 
     bool has(StepStatus s) const noexcept { return (faults & status_bit(s)) != 0; }
   };
@@ -127,6 +129,7 @@ class AdaptivePid {
     x_previous_.setZero();
     r_previous_.setZero();
     disturbance_.setZero();
+    problem_.model_bias().setZero();
     integral_.setZero();
     last_reference_.setZero();
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
@@ -202,6 +205,7 @@ class AdaptivePid {
     if (predicted && !consistent(measured)) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
     const State state = estimate(measured, predicted);
     out.disturbance = disturbance_;
+    out.model_bias = problem_.model_bias();
     prepare_initial_conditions(state);
 
     if (!in_domain(measured) || !in_domain(state)) {
@@ -313,8 +317,10 @@ class AdaptivePid {
     if (!(s.integral_limit > Scalar(0))) return "integral_limit must be positive";
     if (!((s.estimator.state_gain.array() >= Scalar(0)).all() && (s.estimator.state_gain.array() <= Scalar(1)).all() &&
           (s.estimator.disturbance_gain.array() >= Scalar(0)).all() &&
-          (s.estimator.disturbance_gain.array() <= Scalar(1)).all())) {
-      return "the estimator's state_gain and disturbance_gain must lie in [0, 1]";
+          (s.estimator.disturbance_gain.array() <= Scalar(1)).all() &&
+          (s.estimator.model_bias_gain.array() >= Scalar(0)).all() &&
+          (s.estimator.model_bias_gain.array() <= Scalar(1)).all())) {
+      return "the estimator's state_gain, disturbance_gain and model_bias_gain must lie in [0, 1]";
     }
     if (Constraint::kActive) {
       if (!(s.barrier.rho_start > 0.0 && s.barrier.rho_end > 0.0) || s.barrier.iterations < 0) {
@@ -409,6 +415,7 @@ class AdaptivePid {
     z.template segment<kStateSize>(1) = x_previous_;
     z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
     model_->forward(z, prediction_, workspace_);
+    prediction_ += problem_.model_bias();
     return true;
   }
 
@@ -436,13 +443,15 @@ class AdaptivePid {
       const State innovation = measured - prediction_ - disturbance_;
       state = prediction_ + e.state_gain.cwiseProduct(innovation);
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
+      problem_.model_bias() += e.model_bias_gain.cwiseProduct(innovation);
     } else {
       state = measured - disturbance_;
     }
-    if (!state.allFinite() || !disturbance_.allFinite()) {
+    if (!state.allFinite() || !disturbance_.allFinite() || !problem_.model_bias().allFinite()) {
       // A model that overflowed: restart the observer at the measurement.
       state = measured;
       disturbance_.setZero();
+      problem_.model_bias().setZero();
     }
     auto& columns = problem_.reference();
     for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_;

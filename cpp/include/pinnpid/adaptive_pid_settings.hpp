@@ -107,23 +107,32 @@ struct BarrierSettings {
 };
 
 // A constant-gain observer on the model with an output disturbance d (y = x + d), the
-// estimator of offset-free MPC. Off by default: the paper's controller acts on the raw
-// measurement y. On, each step computes, from the previous estimate and the input applied since,
-//   x_pred = phi(dT, x_hat, u_prev),   innovation = y - x_pred - d,
+// estimator of offset-free MPC, and a model bias w (a constant added to the model's
+// one-interval prediction, x_{k+1} = phi(dT, x_k, u_k) + w, in the observer and in the
+// optimiser's rollout). Off by default: the paper's controller acts on the raw measurement y
+// with the model as trained. On, each step computes, from the previous estimate and the input
+// applied since,
+//   x_pred = phi(dT, x_hat, u_prev) + w,   innovation = y - x_pred - d,
 //   x_hat  = x_pred + state_gain .* innovation,   d = d + disturbance_gain .* innovation,
+//   w      = w + model_bias_gain .* innovation,
 // and optimises from x_hat towards the reference shifted by -d (the predicted output x + d
 // tracks x_ref); the PID law, its integral and derivative act on that output error too.
 // state_gain < 1 averages sensor noise through the model instead of feeding it to the PID law;
-// disturbance_gain > 0 integrates what the model gets wrong (a steady model bias, a load), so
-// that the loop is offset-free where the model is not. state_gain = 1 with disturbance_gain =
-// 0 is the raw measurement. The first step, and the first after a non-finite measurement,
-// start from x_hat = y - d. Gains must lie in [0, 1].
+// disturbance_gain > 0 integrates a steady offset of the output. model_bias_gain > 0 integrates
+// what the model gets wrong in one interval (a trained model's bias near an equilibrium, a
+// load, a parameter error): with it the rollout settles where the plant settles, so the
+// optimiser cannot tune the integral action away to hold a state the model alone predicts
+// (measured on manipulator-regulation: the committed PINN predicts a drift of 7e-4 rad per
+// interval at the upright equilibrium, which left a late error of 1e-3 rad; README). state_gain
+// = 1 with both other gains 0 is the raw measurement. The first step, and the first after a
+// non-finite measurement, start from x_hat = y - d. Gains must lie in [0, 1].
 template <typename Scalar, int N>
 struct StateEstimatorSettings {
   using StateVector = Eigen::Matrix<Scalar, N, 1>;
   bool enabled = false;
   StateVector state_gain = StateVector::Ones();
   StateVector disturbance_gain = StateVector::Zero();
+  StateVector model_bias_gain = StateVector::Zero();
 };
 
 template <typename Scalar, int N, int M>

@@ -90,6 +90,7 @@ class ControllerImpl final : public ControllerHandle {
     out["predicted_states"] = Eigen::MatrixXd(r.predicted_states.leftCols(h + 1).transpose());
     out["predicted_inputs"] = Eigen::MatrixXd(r.predicted_inputs.leftCols(h).transpose());
     out["disturbance"] = Vector(r.disturbance);
+    out["model_bias"] = Vector(r.model_bias);
     out["horizon"] = h;
     out["cost"] = static_cast<double>(r.cost);
     out["iterations"] = r.iterations;
@@ -199,6 +200,7 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator") s.estimator.enabled = py::cast<bool>(v);
     else if (key == "estimator_state_gain") s.estimator.state_gain = vector_from(v, N, key);
     else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, N, key);
+    else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, N, key);
     else throw py::value_error("settings: unknown key '" + key + "'");
   }
 
@@ -252,10 +254,21 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "horizon") options.horizon = py::cast<int>(value);
     else if (key == "preview") options.preview = py::cast<bool>(value);
     else if (key == "mu") options.regularization = py::cast<double>(value);
-    else if (key == "estimator") {
-      const auto gains = py::cast<std::pair<double, double>>(value);
-      options.estimator_state_gain = gains.first;
-      options.estimator_disturbance_gain = gains.second;
+    else if (key == "input_rate") options.input_rate_weight = py::cast<double>(value);
+    else if (key == "gain_centre") options.gain_centre = py::cast<std::string>(value);
+    else if (key == "gain_smoothness") options.gain_smoothness = py::cast<double>(value);
+    else if (key == "gains") options.gains = vector_from(value, -1, key);
+    else if (key == "barrier") {
+      const auto rho = py::cast<std::pair<double, double>>(value);
+      options.barrier_rho_start = rho.first;
+      options.barrier_rho_end = rho.second;
+    } else if (key == "estimator") {
+      // (L, LD) or (L, LD, LW), as pinnpid-sim --estimator.
+      const auto gains = py::cast<std::vector<double>>(value);
+      if (gains.size() != 2 && gains.size() != 3) throw py::value_error("run_scenario: estimator needs (L, LD) or (L, LD, LW)");
+      options.estimator_state_gain = gains[0];
+      options.estimator_disturbance_gain = gains[1];
+      options.estimator_model_bias_gain = gains.size() == 3 ? gains[2] : 0.0;
     } else throw py::value_error("run_scenario: unknown option '" + key + "'");
   }
   RunResult result;

@@ -74,7 +74,8 @@ Quadrature parse_quadrature(const std::string& name) {
   throw std::invalid_argument("unknown quadrature '" + name + "' (trapezoid, simpson)");
 }
 
-// AdaptivePid on a PINN; with `frozen` the fixed-gain PID (same law, gains never adapted).
+// AdaptivePid on a PINN; with `fixed` the fixed-gain PID (same law, gains never adapted): the
+// paper's gains, or --gains, or for "tuned" the scenario's grid-tuned gains.
 template <class Net, class Constraint>
 class AdaptiveLoop : public LoopController {
  public:
@@ -90,8 +91,16 @@ class AdaptiveLoop : public LoopController {
     s.input_box.upper = sc.input_upper;
     s.gain_lower = sc.gain_lower;
     s.gain_upper = sc.gain_upper;
-    // --gain-centre fixed: start from, and regularise towards, the scenario's fixed PID gains.
-    if (fixed || options.gain_centre == "fixed") s.initial_gains = sc.fixed_gains;
+    // --gain-centre fixed: start from, and regularise towards, the fixed PID's gains.
+    const Eigen::VectorXd& fixed_gains =
+        options.controller == "tuned" ? sc.tuned_gains : (options.gains.size() ? options.gains : sc.fixed_gains);
+    if (fixed_gains.size() != sc.fixed_gains.size()) {
+      throw std::invalid_argument(options.controller == "tuned"
+                                      ? "scenario " + sc.name + " has no tuned gains (tools/tune_fixed_pid.py)"
+                                      : "--gains needs " + std::to_string(sc.fixed_gains.size()) + " values (" +
+                                            std::to_string(fixed_gains.size()) + " given)");
+    }
+    if (fixed || options.gain_centre == "fixed") s.initial_gains = fixed_gains;
     s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
     s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
     if (options.budget_us > 0.0) s.budget_us = options.budget_us;
@@ -103,11 +112,14 @@ class AdaptiveLoop : public LoopController {
     s.input_rate_weight.setConstant(options.input_rate_weight);
     s.gain_regularization = parse_gain_centre(options.gain_centre);
     s.gain_smoothness_weight = options.gain_smoothness;
+    if (options.barrier_rho_start > 0.0) s.barrier.rho_start = options.barrier_rho_start;
+    if (options.barrier_rho_end > 0.0) s.barrier.rho_end = options.barrier_rho_end;
     if (options.estimator_state_gain >= 0.0) {
       s.estimator.enabled = true;
       s.estimator.state_gain.setConstant(options.estimator_state_gain);
       s.estimator.disturbance_gain.setZero();
       for (int i : sc.controlled) s.estimator.disturbance_gain(i) = options.estimator_disturbance_gain;
+      s.estimator.model_bias_gain.setConstant(options.estimator_model_bias_gain);
     }
     pid_ = std::make_unique<Controller>(model_->net, s);
     if (fixed) pid_->freeze_gains(true);
@@ -180,8 +192,8 @@ std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOpt
                                                 const std::string& path) {
   const std::string& name = options.controller;
   const bool manipulator = sc.plant == PlantKind::kManipulator;
-  if (name == "adaptive" || name == "fixed") {
-    const bool fixed = name == "fixed";
+  if (name == "adaptive" || name == "fixed" || name == "tuned") {
+    const bool fixed = name != "adaptive";
     if (manipulator) return std::make_unique<AdaptiveLoop<ManipulatorNet, NoGainConstraint>>(path, sc, options, fixed);
     if (sc.stability_constraint && !fixed) {
       return std::make_unique<AdaptiveLoop<MsdNet, MsdRouthHurwitz>>(path, sc, options, fixed);
@@ -200,7 +212,7 @@ std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOpt
     using Flow = PlantFlow<MassSpringDamper<double>>;
     return std::make_unique<MpcLoop<Flow>>(std::make_unique<Flow>(), sc, options);
   }
-  throw std::invalid_argument("unknown controller '" + name + "' (adaptive, fixed, pinn-mpc, nominal-mpc)");
+  throw std::invalid_argument("unknown controller '" + name + "' (adaptive, fixed, tuned, pinn-mpc, nominal-mpc)");
 }
 
 // The calling thread's CPU time [us]: excludes the time it was descheduled, and on a KVM guest
@@ -469,7 +481,9 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
   result.plant = manipulator ? "manipulator" : "msd";
   result.dt = sc.dt;
   result.controlled = sc.controlled;
-  if (options.controller == "adaptive" || options.controller == "fixed") result.gain_names = sc.gain_names;
+  if (options.controller == "adaptive" || options.controller == "fixed" || options.controller == "tuned") {
+    result.gain_names = sc.gain_names;
+  }
   result.settings = {{"model", options.controller == "nominal-mpc" ? "plant equations (RK4, 50 steps)" : path},
                      {"horizon", std::to_string(horizon)},
                      {"noise", std::to_string(noise)},
@@ -481,9 +495,16 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
                      {"quadrature", options.quadrature},
                      {"preview", options.preview ? "true" : "false"},
                      {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
+                     {"input_rate", std::to_string(options.input_rate_weight)},
+                     {"gain_centre", options.gain_centre},
+                     {"gain_smoothness", std::to_string(options.gain_smoothness)},
+                     {"barrier", options.barrier_rho_start > 0.0 ? std::to_string(options.barrier_rho_start) + "," +
+                                                                        std::to_string(options.barrier_rho_end)
+                                                                  : "default"},
                      {"estimator", options.estimator_state_gain >= 0.0
                                        ? std::to_string(options.estimator_state_gain) + "," +
-                                             std::to_string(options.estimator_disturbance_gain)
+                                             std::to_string(options.estimator_disturbance_gain) + "," +
+                                             std::to_string(options.estimator_model_bias_gain)
                                        : "off"}};
 
   // The plant after a `payload` fault.

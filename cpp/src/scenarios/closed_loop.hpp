@@ -53,13 +53,22 @@ struct RunOptions {
   double input_rate_weight = 0.0;
   std::string gain_centre = "zero";
   double gain_smoothness = 0.0;
+  // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:
+  // the settings' default (the paper's 1e4 -> 1e-3).
+  // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
+  // scenario's fixed_gains.
+  Eigen::VectorXd gains;
+  double barrier_rho_start = 0.0;
+  double barrier_rho_end = 0.0;
   // Whether the controller sees the future reference over its horizon (preview) or only the
   // current one, held (a PID without knowledge of the schedule).
   bool preview = false;
   // The adaptive controller's state estimator (StateEstimatorSettings): state gain L on every
-  // coordinate and disturbance gain on the controlled ones. L < 0: off (the raw measurement).
+  // coordinate, disturbance gain on the controlled ones, model bias gain on every coordinate.
+  // L < 0: off (the raw measurement).
   double estimator_state_gain = -1.0;
   double estimator_disturbance_gain = 0.0;
+  double estimator_model_bias_gain = 0.0;
   std::vector<Fault> faults;
   // > 0: each step starts on the next boundary of this wall-clock period (PeriodicWake), as in
   // a real-time loop, instead of back to back.

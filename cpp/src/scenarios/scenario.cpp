@@ -69,6 +69,8 @@ Scenario msd_base() {
   s.horizon = 20;
   s.max_iterations = 20000;
   s.fixed_gains = vec({1.2, 1.0, 1.2});
+  // tools/tune_fixed_pid.py on msd-servo: IAE 2.164, 0.779 x the paper's fixed PID.
+  s.tuned_gains = vec({3.0, 2.0, 2.0});
   s.noise = 0.03;
   return s;
 }
@@ -80,6 +82,8 @@ std::vector<Scenario> make_scenarios() {
     s.name = "manipulator-regulation";
     s.description = "2-DOF manipulator from [-2, 1.5, 0, 0] to the upright equilibrium, 40 s";
     s.reference = {{0.0, vec({0, 0, 0, 0})}};
+    // tools/tune_fixed_pid.py: IAE 6.183, 0.963 x the paper's fixed PID (no integral action).
+    s.tuned_gains = vec({3.0, 3.0, 0.0, 0.0, 0.2, 0.2});
     all.push_back(s);
   }
   {
@@ -88,6 +92,8 @@ std::vector<Scenario> make_scenarios() {
     s.description = "2-DOF manipulator, alpha steps 1, -1, 0.5, 0 rad at 8, 16, 24, 32 s (beta 0), from [-2, 1.5, 0, 0]";
     s.reference = {{0.0, vec({0, 0, 0, 0})},  {8.0, vec({1, 0, 0, 0})},    {16.0, vec({-1, 0, 0, 0})},
                    {24.0, vec({0.5, 0, 0, 0})}, {32.0, vec({0, 0, 0, 0})}};
+    // tools/tune_fixed_pid.py: IAE 14.54, 0.906 x the paper's fixed PID.
+    s.tuned_gains = vec({3.0, 3.0, 0.8, 0.8, 0.0, 0.0});
     all.push_back(s);
   }
   {

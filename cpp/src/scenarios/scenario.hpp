@@ -38,6 +38,10 @@ struct Scenario {
   double regularization = 0.01;
   // The paper's fixed-gain PID for this plant.
   Eigen::VectorXd fixed_gains;
+  // The fixed gains a practitioner would tune: the lowest IAE of a grid search with this PID law
+  // on the CVODE plant (tools/tune_fixed_pid.py states the grid, finds them and, with --check,
+  // that they are still the grid's best). Controller "tuned".
+  Eigen::VectorXd tuned_gains;
   // Sensor noise: measured = x .* (1 + noise * N(0, 1)), per coordinate.
   double noise = 0.0;
   // Stability-constrained variant (MSD Routh-Hurwitz barrier).

@@ -5,15 +5,22 @@
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
 //               [--horizon N] [--mu MU] [--input-rate S] [--gain-centre zero|initial|fixed|last]
-//               [--gain-smoothness W] [--preview] [--estimator L,LD] [--fault KIND@START+STEPS ...]
+//               [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--preview]
+//               [--estimator L,LD[,LW]] [--fault KIND@START+STEPS ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
+//
+// --controller tuned is the fixed PID with the scenario's grid-tuned gains
+// (tools/tune_fixed_pid.py); --gains sets the gains of `fixed` (and the centre of --gain-centre
+// fixed). --barrier R0,R1 ramps the barrier's rho from R0 to R1 (BarrierSettings; the paper's
+// 1e4 -> 1e-3 by default) where the scenario has a gain constraint.
 //
 // --preview shows the controllers the future reference over their horizon; by default they
 // see only the current reference (held over the horizon), as a PID in a plant would.
 //
-// --estimator L,LD makes the adaptive controller act on the estimate of a constant-gain
+// --estimator L,LD[,LW] makes the adaptive controller act on the estimate of a constant-gain
 // observer on its model (state gain L on every coordinate, output-disturbance gain LD on the
-// controlled ones; AdaptivePidSettings::estimator) instead of the raw measurement.
+// controlled ones, model-bias gain LW on every coordinate; AdaptivePidSettings::estimator)
+// instead of the raw measurement.
 //
 // --realtime runs the loop as a real-time thread (pinnpid/realtime.hpp: SCHED_FIFO at --priority P,
 // default 80; pinned to --cpu N, default the last online CPU; memory locked; stack pre-faulted)
@@ -43,11 +50,11 @@ namespace {
 using namespace pinnpid::scenarios;
 
 void usage(std::ostream& out) {
-  out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|pinn-mpc|nominal-mpc [--model FILE]\n"
+  out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|tuned|pinn-mpc|nominal-mpc [--model FILE]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
-         "         [--gain-centre zero|initial|fixed|last] [--gain-smoothness W] [--preview] [--estimator L,LD]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -96,14 +103,22 @@ int main(int argc, char** argv) {
       else if (flag == "--input-rate") options.input_rate_weight = parse_double(flag, value());
       else if (flag == "--gain-centre") options.gain_centre = value();
       else if (flag == "--gain-smoothness") options.gain_smoothness = parse_double(flag, value());
+      else if (flag == "--gains") options.gains = parse_vector(flag, value());
+      else if (flag == "--barrier") {
+        const Eigen::VectorXd rho = parse_vector(flag, value());
+        if (rho.size() != 2 || !(rho.array() > 0.0).all()) throw std::invalid_argument("--barrier needs RHO_START,RHO_END, both > 0");
+        options.barrier_rho_start = rho(0);
+        options.barrier_rho_end = rho(1);
+      }
       else if (flag == "--fault") options.faults.push_back(parse_fault(value()));
       else if (flag == "--estimator") {
         const Eigen::VectorXd gains = parse_vector(flag, value());
-        if (gains.size() != 2 || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {
-          throw std::invalid_argument("--estimator needs L,LD with both in [0, 1]");
+        if ((gains.size() != 2 && gains.size() != 3) || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {
+          throw std::invalid_argument("--estimator needs L,LD or L,LD,LW, each in [0, 1]");
         }
         options.estimator_state_gain = gains(0);
         options.estimator_disturbance_gain = gains(1);
+        options.estimator_model_bias_gain = gains.size() == 3 ? gains(2) : 0.0;
       }
       else if (flag == "--gain-schedule") options.gain_schedule = value();
       else if (flag == "--derivative") options.derivative = value();

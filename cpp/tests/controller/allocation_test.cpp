@@ -49,7 +49,7 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       const bool deterministic = variant != 1;
       settings.gain_schedule = schedule;
       settings.deterministic = deterministic;
-      settings.estimator.enabled = variant == 2;  // with the state estimator
+      settings.estimator.enabled = variant == 2;  // with the state estimator and its model bias
       // With the terms beyond the paper: input rate, Theta towards the last gains, smoothness.
       settings.input_rate_weight.setConstant(variant == 3 ? 1 : 0);
       settings.gain_regularization = variant == 3 ? pinnpid::GainRegularization::kTowardsLastGains
@@ -57,6 +57,7 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.gain_smoothness_weight = variant == 3 ? 0.1f : 0.0f;
       settings.estimator.state_gain.setConstant(0.5);
       settings.estimator.disturbance_gain.setConstant(0.1);
+      settings.estimator.model_bias_gain.setConstant(0.1);
       settings.max_iterations = 10;
       settings.budget_us = 2000.0;
       using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;

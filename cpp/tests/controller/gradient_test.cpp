@@ -214,6 +214,45 @@ TEST_P(MsdGradient, MatchesCentralDifferencesWithRouthHurwitzBarrier) {
 INSTANTIATE_TEST_SUITE_P(Cases, MsdGradient, ::testing::ValuesIn(cases()),
                          [](const ::testing::TestParamInfo<Case>& param_info) { return param_info.param.name; });
 
+// The estimator's model bias b enters every predicted interval (x_{j+1} = phi + b, the
+// Simpson midpoint phi(dT/2) + b/2). It does not depend on the gains, so the adjoint is
+// unchanged; this checks that the rollout and the gradient agree with b learnt by two steps.
+TEST(ModelBiasGradient, MatchesCentralDifferencesWithALearntBias) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  for (auto quadrature : {pinnpid::Quadrature::kTrapezoid, pinnpid::Quadrature::kSimpson}) {
+    auto settings = pinnpid_test::manipulator_settings(model);
+    settings.deterministic = true;
+    settings.max_iterations = 5;
+    settings.quadrature = quadrature;
+    settings.innovation_limit = 0.0;
+    settings.estimator.enabled = true;
+    settings.estimator.model_bias_gain.setConstant(0.5);
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> controller(model.net, settings);
+    auto unbiased_settings = settings;
+    unbiased_settings.estimator.model_bias_gain.setZero();
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> unbiased(model.net, unbiased_settings);
+    const Eigen::Matrix<double, 4, 1> reference(0.01, 0.0, 0.0, 0.0);
+    Eigen::Vector4d x(0.02, -0.01, 0.0, 0.0);
+    for (auto* c : {&controller, &unbiased}) c->step(x, reference);
+    x << 0.05, -0.03, 0.1, -0.05;  // far from what the model predicted: a large innovation
+    const auto& r = controller.step(x, reference);
+    unbiased.step(x, reference);
+    ASSERT_GT(r.model_bias.cwiseAbs().maxCoeff(), 1e-3);
+    std::mt19937 rng(11);
+    const std::vector<double> parameters = random_parameters(controller, rng, 0.02, {2.0, 2.0, 0.3, 0.3, 0.2, 0.2});
+    double scale = 0.0;
+    const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
+    std::printf("[ quadrature %d ] bias (%.3g, %.3g, %.3g, %.3g): relative gradient error %.2e (max |dC/dF| %.3g)\n",
+                static_cast<int>(quadrature), r.model_bias(0), r.model_bias(1), r.model_bias(2), r.model_bias(3), error,
+                scale);
+    EXPECT_LE(error, 1e-6);
+    // The bias changes the cost (it is in the rollout), far beyond rounding.
+    const double with = controller.cost(x, reference, parameters.data());
+    const double without = unbiased.cost(x, reference, parameters.data());
+    EXPECT_GT(std::fabs(with - without), 1e-6 * std::fabs(without));
+  }
+}
+
 // The barrier term itself: -(1/rho) log g enters the gradient with the right sign and scale.
 TEST(BarrierGradient, RhoScalesTheBarrierTerm) {
   static const auto model = pinnpid_test::load_msd<double>();

@@ -1,7 +1,8 @@
 // The state estimator of AdaptivePid (StateEstimatorSettings): a constant-gain observer on the
-// model with an output disturbance. The plant here is the committed MSD PINN itself (the next
-// state is phi(dT, x, u)), so that the estimator's model is exact and every difference comes
-// from what the test adds to the measurement.
+// model with an output disturbance and a model bias. The plant here is the committed MSD PINN
+// itself (the next state is phi(dT, x, u), plus a constant where a test adds one), so that the
+// estimator's model is exact and every difference comes from what the test adds to the
+// measurement or the plant.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -19,14 +20,15 @@ using Controller = pinnpid::AdaptivePid<Net, 20>;
 using State = Controller::State;
 
 struct LoopTrace {
-  std::vector<State> truth, measured, estimate, disturbance;
+  std::vector<State> truth, measured, estimate, disturbance, model_bias;
   std::vector<double> input;
 };
 
-// Closes the loop on the model towards z_ref = 0.3 for `steps` steps; the measurement is the
-// true state plus `offset` plus Gaussian noise of `sigma` on z (fixed seed).
+// Closes the loop on the model (plus `plant_bias` per interval) towards z_ref = 0.3 for `steps`
+// steps; the measurement is the true state plus `offset` plus Gaussian noise of `sigma` on z
+// (fixed seed).
 LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Settings& settings, int steps,
-                   const State& offset, double sigma) {
+                   const State& offset, double sigma, const State& plant_bias = State::Zero()) {
   auto controller = std::make_unique<Controller>(model.net, settings);
   Net::Workspace workspace;
   std::mt19937_64 rng(7);
@@ -43,12 +45,13 @@ LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Setti
     trace.measured.push_back(y);
     trace.estimate.push_back(r.predicted_states.col(0));
     trace.disturbance.push_back(r.disturbance);
+    trace.model_bias.push_back(r.model_bias);
     trace.input.push_back(r.input(0));
     Net::Input z;
     z << settings.dt, x, r.input;
     Net::Output next;
     model.net.forward(z, next, workspace);
-    x = next;
+    x = next + plant_bias;
   }
   return trace;
 }
@@ -114,6 +117,38 @@ TEST(StateEstimator, LearnsAConstantSensorOffsetAndEstimatesTheTrueState) {
   EXPECT_LT(std::fabs(t.disturbance[last](0) - 0.05), 0.1 * std::fabs(t.disturbance[100](0) - 0.05));
 }
 
+// A plant that differs from the model by a constant per interval (a load the model does not
+// know: here a push of 2e-3 m and 2e-2 m/s per interval). The model bias learns the constant
+// exactly, so the rollout predicts what the plant does. Offset-free needs one more thing: the
+// optimum of the horizon cost must not trade the offset for smaller gains. With Theta centred
+// on the initial gains, the integral action carries the load and the offset vanishes; with the
+// paper's Theta = ||F||^2 (mu = 1) the exact-model rollout settles 4.9e-3 short of the
+// reference (printed, not asserted: measured, a property of that cost, README).
+TEST(StateEstimator, ModelBiasLearnsAConstantModelErrorAndTheLoopIsOffsetFree) {
+  const auto model = pinnpid_test::load_msd<double>();
+  const State push(2e-3, 2e-2);
+  auto biased = estimator_settings(model, 1.0, 0.0);
+  biased.estimator.model_bias_gain.setConstant(0.3);
+  auto anchored = biased;
+  anchored.gain_regularization = pinnpid::GainRegularization::kTowardsInitialGains;
+  anchored.initial_gains.resize(3);
+  anchored.initial_gains << 1.2, 1.0, 1.2;  // the paper's fixed PID
+  const LoopTrace paper_theta = run_loop(model, biased, 300, State::Zero(), 0.0, push);
+  const LoopTrace t = run_loop(model, anchored, 300, State::Zero(), 0.0, push);
+  const std::size_t last = t.input.size() - 1;
+  const double offset = std::fabs(t.truth[last](0) - 0.3);
+  std::printf("final |z - z_ref|: %.3g with Theta centred on the initial gains, %.3g with ||F||^2; "
+              "learnt bias (%.4g, %.4g), true (%.4g, %.4g)\n",
+              offset, std::fabs(paper_theta.truth[last](0) - 0.3), t.model_bias[last](0), t.model_bias[last](1),
+              push(0), push(1));
+  EXPECT_LT((t.model_bias[last] - push).cwiseAbs().maxCoeff(), 1e-3 * push.cwiseAbs().maxCoeff());
+  EXPECT_LT((paper_theta.model_bias[last] - push).cwiseAbs().maxCoeff(), 1e-3 * push.cwiseAbs().maxCoeff());
+  EXPECT_LT(offset, 1e-6);
+  // State gain 1: the estimate is the measurement, and no output disturbance is learnt.
+  EXPECT_LT((t.estimate[last] - t.measured[last]).cwiseAbs().maxCoeff(), 1e-14);
+  EXPECT_EQ(t.disturbance[last], State::Zero());
+}
+
 // Sensor noise is averaged through the model: the estimate is closer to the truth than the
 // measurement, and the applied input varies less than on the raw measurement.
 TEST(StateEstimator, AveragesSensorNoiseThroughTheModel) {
@@ -149,6 +184,9 @@ TEST(StateEstimator, GainsOutsideTheUnitIntervalAreRejected) {
   }
   s.estimator.state_gain << 0.5, 0.5;
   s.estimator.disturbance_gain << -0.1, 0.0;
+  EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
+  s.estimator.disturbance_gain << 0.1, 0.0;
+  s.estimator.model_bias_gain << 0.0, 1.5;
   EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
 }
 

@@ -53,3 +53,15 @@ if(PINNPID_BUILD_PYTHON)
   set_tests_properties(LoadCompliance.RealtimeModeKeepsTheBudgetUnderLoad PROPERTIES
     TIMEOUT 900 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE LABELS timing)
 endif()
+
+# The tuned fixed PID (controller "tuned") still has the grid's best gains (tools/tune_fixed_pid.py).
+if(PINNPID_BUILD_PYTHON)
+  add_test(NAME TunedFixedPid.CommittedGainsAreTheGridOptimum
+           COMMAND ${Python_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tune_fixed_pid.py --check)
+  set_tests_properties(TunedFixedPid.CommittedGainsAreTheGridOptimum PROPERTIES
+    ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python" TIMEOUT 900)
+endif()
+add_test(NAME PinnpidSim.RejectsGainsOfTheWrongLength
+         COMMAND pinnpid-sim --scenario msd-servo --controller fixed --gains 1,2)
+set_tests_properties(PinnpidSim.RejectsGainsOfTheWrongLength PROPERTIES
+  PASS_REGULAR_EXPRESSION "--gains needs 3 values \\(2 given\\)")

@@ -4,8 +4,9 @@
 //
 // Rollout, j = 0..T-1 (x_0, e_int_0, e_deri_0 given; r_j the reference columns):
 //   e_j = r_j - x_j,  E_j = [e_j; e_int_j; e_deri_j],  v_j = F_j E_j,  u_j = sat(v_j)
-//   x_{j+1} = phi(dT, x_j, u_j)
-//   e_int_{j+1} = e_int_j + dT r_j - sum_q w_q phi(tau_q, x_j, u_j)   (quadrature, phi(0) = x_j)
+//   x_{j+1} = phi(dT, x_j, u_j) + b      (b: the estimated model bias, constant; zero by default)
+//   e_int_{j+1} = e_int_j + dT r_j - sum_q w_q (phi(tau_q, x_j, u_j) + (tau_q / dT) b)
+//                 (quadrature, phi(0) = x_j)
 //   e_deri_{j+1} = (e_{j+1} - e_j) / dT
 // Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j + du_j'S du_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T
 //          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
@@ -19,7 +20,8 @@
 //   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d,
 //   dC/du_j = B_j' gy + dT R u_j + dT S (du_j - du_{j+1}) (+ midpoint; du_T = 0)
 //   dC/dv_j = sat'(v_j) dC/du_j,  gE = F_j' dC/dv_j,  dC/dF_j = dC/dv_j E_j' + mu dTheta/dF_j
-// where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian.
+// where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian (b does not
+// depend on the gains, so it adds nothing to the adjoint).
 #pragma once
 
 #include <array>
@@ -91,6 +93,7 @@ class HorizonProblem {
     rate_active_ = (rate_weight_.array() != Scalar(0)).any();
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
+    bias_.setZero();
     quadrature_ = settings.quadrature;
     saturation_ = settings.saturation;
     use_vjp_ = kHasVjp && settings.model_derivative == ModelDerivative::kVectorJacobianProduct;
@@ -149,6 +152,9 @@ class HorizonProblem {
   ReferenceColumns& reference() noexcept { return reference_; }
   // u_{-1} of the input-rate term: the input applied in the last interval.
   InputVector& previous_input() noexcept { return u_previous_; }
+  // b, added to every predicted interval (zero after configure()).
+  State& model_bias() noexcept { return bias_; }
+  const State& model_bias() const noexcept { return bias_; }
   // F_c of Theta, gains() entries (zero after configure()).
   Scalar* gain_centre() noexcept { return gain_centre_.data(); }
 
@@ -216,12 +222,12 @@ class HorizonProblem {
       z.template segment<N>(1) = x_[s];
       z.template segment<M>(1 + N) = u_[s];
       evaluate_model(z, y, with_gradient, jacobian_end_[s], trace_end_[s]);
-      x_[s + 1] = y;
+      x_[s + 1] = y + bias_;
       State quadrature_sum = w_start_ * x_[s] + w_end_ * x_[s + 1];
       if (simpson) {
         z(0) = half * dt_;
         evaluate_model(z, y, with_gradient, jacobian_mid_[s], trace_mid_[s]);
-        quadrature_sum += w_mid_ * y;
+        quadrature_sum += w_mid_ * (y + half * bias_);
       }
       ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
       e_[s + 1] = reference_.col(j + 1) - x_[s + 1];
@@ -372,6 +378,7 @@ class HorizonProblem {
   bool rate_active_ = false;
   Scalar smoothness_ = Scalar(0);
   InputVector u_previous_ = InputVector::Zero();
+  State bias_ = State::Zero();
   std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
