@@ -242,6 +242,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
   for (const auto& [key_handle, value] : overrides) {
     const std::string key = py::cast<std::string>(key_handle);
     if (key == "model") options.model_path = py::cast<std::string>(value);
+    else if (key == "preset") options.preset = py::cast<std::string>(value);
     else if (key == "x0") options.x0 = vector_from(value, -1, key);
     else if (key == "budget_us") options.budget_us = py::cast<double>(value);
     else if (key == "max_iterations") options.max_iterations = py::cast<int>(value);

@@ -64,9 +64,9 @@ DerivativeSignal parse_derivative(const std::string& name) {
 }
 GainRegularization parse_gain_centre(const std::string& name) {
   if (name == "zero") return GainRegularization::kTowardsZero;
-  if (name == "initial" || name == "fixed") return GainRegularization::kTowardsInitialGains;
+  if (name == "initial" || name == "fixed" || name == "tuned") return GainRegularization::kTowardsInitialGains;
   if (name == "last") return GainRegularization::kTowardsLastGains;
-  throw std::invalid_argument("unknown gain centre '" + name + "' (zero, initial, fixed, last)");
+  throw std::invalid_argument("unknown gain centre '" + name + "' (zero, initial, fixed, tuned, last)");
 }
 Quadrature parse_quadrature(const std::string& name) {
   if (name == "trapezoid") return Quadrature::kTrapezoid;
@@ -91,16 +91,16 @@ class AdaptiveLoop : public LoopController {
     s.input_box.upper = sc.input_upper;
     s.gain_lower = sc.gain_lower;
     s.gain_upper = sc.gain_upper;
-    // --gain-centre fixed: start from, and regularise towards, the fixed PID's gains.
-    const Eigen::VectorXd& fixed_gains =
-        options.controller == "tuned" ? sc.tuned_gains : (options.gains.size() ? options.gains : sc.fixed_gains);
+    // --gain-centre fixed (tuned): start from, and regularise towards, the fixed (tuned) PID's gains.
+    const bool tuned = options.controller == "tuned" || (options.controller == "adaptive" && options.gain_centre == "tuned");
+    const Eigen::VectorXd& fixed_gains = tuned ? sc.tuned_gains : (options.gains.size() ? options.gains : sc.fixed_gains);
     if (fixed_gains.size() != sc.fixed_gains.size()) {
-      throw std::invalid_argument(options.controller == "tuned"
+      throw std::invalid_argument(tuned
                                       ? "scenario " + sc.name + " has no tuned gains (tools/tune_fixed_pid.py)"
                                       : "--gains needs " + std::to_string(sc.fixed_gains.size()) + " values (" +
                                             std::to_string(fixed_gains.size()) + " given)");
     }
-    if (fixed || options.gain_centre == "fixed") s.initial_gains = fixed_gains;
+    if (fixed || options.gain_centre == "fixed" || options.gain_centre == "tuned") s.initial_gains = fixed_gains;
     s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
     s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
     if (options.budget_us > 0.0) s.budget_us = options.budget_us;
@@ -462,8 +462,30 @@ std::vector<FaultMetrics> compute_fault_metrics(const Scenario& sc, const std::v
   return out;
 }
 
-RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
+namespace {
+
+// The preset's settings where the options leave them at their "not given" values.
+RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
+  if (options.preset == "paper") return options;
+  if (options.preset != "offset-free") {
+    throw std::invalid_argument("unknown preset '" + options.preset + "' (paper, offset-free)");
+  }
+  if (options.input_rate_weight == 0.0) options.input_rate_weight = 30.0;
+  if (options.regularization < 0.0) options.regularization = 1e-3;
+  if (options.estimator_state_gain < 0.0) {
+    const double noise = options.noise >= 0.0 ? options.noise : sc.noise;
+    options.estimator_state_gain = noise > 0.0 ? 0.02 : 1.0;
+    options.estimator_disturbance_gain = noise > 0.0 ? 0.02 : 0.0;
+    options.estimator_model_bias_gain = noise > 0.0 ? 0.0 : 0.3;
+  }
+  return options;
+}
+
+}  // namespace
+
+RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
   const auto wall_start = std::chrono::steady_clock::now();
+  const RunOptions options = resolve_preset(sc, given);
   const bool manipulator = sc.plant == PlantKind::kManipulator;
   const std::string path = !options.model_path.empty()
                                ? options.model_path
@@ -485,6 +507,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& options) {
     result.gain_names = sc.gain_names;
   }
   result.settings = {{"model", options.controller == "nominal-mpc" ? "plant equations (RK4, 50 steps)" : path},
+                     {"preset", options.preset},
                      {"horizon", std::to_string(horizon)},
                      {"noise", std::to_string(noise)},
                      {"seed", std::to_string(options.seed)},

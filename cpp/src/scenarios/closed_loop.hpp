@@ -33,7 +33,14 @@ struct Fault {
 Fault parse_fault(const std::string& text);
 
 struct RunOptions {
-  std::string controller = "adaptive";  // adaptive | fixed | pinn-mpc | nominal-mpc
+  std::string controller = "adaptive";  // adaptive | fixed | tuned | pinn-mpc | nominal-mpc
+  // "paper": the paper's (P6) with this project's measured per-step gains and mu = 0.01 (the
+  // reproduction tables). "offset-free": fills what is not given with the formulation of issue
+  // 15 (README, "Control quality"): input-rate S = 30, mu = 1e-3, and the state estimator
+  // chosen by the declared sensor noise: none -> state gain 1 with the model bias (0.3), which
+  // removes the model's own bias; noisy -> state gain 0.02 with an output disturbance (0.02),
+  // which averages the noise through the model.
+  std::string preset = "paper";
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
   Eigen::VectorXd x0;                   // empty: the scenario's
   double budget_us = -1.0;              // per-step budget; < 0: 10 % of dt
@@ -48,7 +55,8 @@ struct RunOptions {
   int horizon = -1;                             // < 0: the scenario's
   double regularization = -1.0;                 // mu of Theta; < 0: the scenario's
   // The terms beyond the paper (AdaptivePidSettings): S on every input, the centre of Theta
-  // (zero | initial | last | fixed: initial gains = the scenario's fixed PID gains), the
+  // (zero | initial | last | fixed | tuned: initial gains = the scenario's fixed or tuned PID
+  // gains), the
   // smoothness weight across the per-step gain schedule.
   double input_rate_weight = 0.0;
   std::string gain_centre = "zero";

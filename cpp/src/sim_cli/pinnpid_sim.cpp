@@ -1,13 +1,17 @@
 // pinnpid-sim: one closed-loop experiment of the paper against the CVODE plant.
 //
-//   pinnpid-sim --scenario NAME --controller NAME [--model FILE] [--x0 a,b,c,d] [--budget-us N]
+//   pinnpid-sim --scenario NAME --controller NAME [--model FILE] [--preset paper|offset-free]
+//               [--x0 a,b,c,d] [--budget-us N]
 //               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
-//               [--horizon N] [--mu MU] [--input-rate S] [--gain-centre zero|initial|fixed|last]
+//               [--horizon N] [--mu MU] [--input-rate S] [--gain-centre zero|initial|fixed|tuned|last]
 //               [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--preview]
 //               [--estimator L,LD[,LW]] [--fault KIND@START+STEPS ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
+//
+// --preset offset-free runs the formulation of issue 15 (RunOptions::preset; the flags given
+// override it), --preset paper (the default) the paper's.
 //
 // --controller tuned is the fixed PID with the scenario's grid-tuned gains
 // (tools/tune_fixed_pid.py); --gains sets the gains of `fixed` (and the centre of --gain-centre
@@ -51,10 +55,11 @@ using namespace pinnpid::scenarios;
 
 void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|tuned|pinn-mpc|nominal-mpc [--model FILE]\n"
+         "         [--preset paper|offset-free]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
-         "         [--gain-centre zero|initial|fixed|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -104,6 +109,7 @@ int main(int argc, char** argv) {
       else if (flag == "--gain-centre") options.gain_centre = value();
       else if (flag == "--gain-smoothness") options.gain_smoothness = parse_double(flag, value());
       else if (flag == "--gains") options.gains = parse_vector(flag, value());
+      else if (flag == "--preset") options.preset = value();
       else if (flag == "--barrier") {
         const Eigen::VectorXd rho = parse_vector(flag, value());
         if (rho.size() != 2 || !(rho.array() > 0.0).all()) throw std::invalid_argument("--barrier needs RHO_START,RHO_END, both > 0");

@@ -1,0 +1,185 @@
+#!/usr/bin/env python3
+"""The bars the adaptive controller must meet against the PIDs it would replace (issue 15).
+
+    .venv/bin/python tools/control_bars.py [--budget-us 20000] [--check] [--json FILE]
+                                           [--set KEY=VALUE ...] [--deterministic N]
+
+For every case below it runs the adaptive controller (its settings: ADAPTIVE, changed by
+--set), the paper's fixed PID (`fixed`), the grid-tuned fixed PID (`tuned`,
+tools/tune_fixed_pid.py) and the exact-model MPC (`nominal-mpc`) on the CVODE plant, and checks
+  - IAE (summed over the controlled coordinates) <= the tuned fixed PID's;
+  - late error (mean |e| over the last 5 s of each segment, per coordinate) <= the paper's
+    fixed PID's, or below FLOOR (1e-5 of the state box's width: there
+    the comparison is between rounding-level numbers);
+  - input total variation (per input) <= 1.5 x the paper's fixed PID's;
+  - 2 % settling time (per segment and coordinate that the fixed PID settles) <= the fixed
+    PID's, and <= 1.2 x the exact-model MPC's where it settles;
+  - with the Routh-Hurwitz barrier: the frozen-gain margin > 0 at every step.
+It prints one table per case and, with --check, exits 1 if a bar fails. --deterministic N runs
+the adaptive controller with N iterations per step instead of the time budget (for exploring
+settings quickly; the bars are meant at the budget). --set takes run_scenario keys
+(`--set input_rate=30 --set estimator=1,0,0.3`).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+try:
+    import pinnpid
+except ImportError as error:  # pragma: no cover - the message is the point
+    sys.exit(f"control_bars.py needs the pinnpid module (tools/setup.sh builds it): {error}")
+
+
+@dataclass(frozen=True)
+class Case:
+    scenario: str
+    x0: tuple[float, ...] | None = None
+
+    @property
+    def label(self) -> str:
+        return self.scenario + ("" if self.x0 is None else " from [" + ", ".join(f"{v:g}" for v in self.x0) + "]")
+
+
+CASES = [
+    Case("manipulator-regulation"),
+    Case("manipulator-regulation", (1.0, -1.0, 0.0, 0.0)),
+    Case("manipulator-regulation", (2.5, 0.5, 0.0, 0.0)),
+    Case("manipulator-servo"),
+    Case("msd-servo"),
+    Case("msd-servo", (0.8, 0.0)),
+    Case("msd-servo-stable"),
+]
+
+# The adaptive controller's settings under test (run_scenario keys); empty: the defaults.
+ADAPTIVE: dict[str, Any] = {}
+
+TV_FACTOR = 1.5
+MPC_SETTLING_FACTOR = 1.2
+FLOOR_FRACTION = 1e-5  # of the state box's width, per coordinate (see the module docstring)
+
+
+@dataclass
+class Bar:
+    what: str
+    value: float
+    bound: float
+    ok: bool
+
+
+@dataclass
+class CaseResult:
+    case: Case
+    bars: list[Bar] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(b.ok for b in self.bars)
+
+
+def run(case: Case, controller: str, options: dict[str, Any]) -> dict[str, Any]:
+    extra = dict(options)
+    if case.x0 is not None:
+        extra["x0"] = list(case.x0)
+    return pinnpid.run_scenario(case.scenario, controller, **extra)["metrics"]
+
+
+def iae(m: dict[str, Any]) -> float:
+    return float(sum(c["iae"] for c in m["coordinates"]))
+
+
+def floor_of(scenario: str) -> list[float]:
+    """FLOOR_FRACTION of the model's state box width per controlled coordinate."""
+    plant = "manipulator" if scenario.startswith("manipulator") else "msd"
+    box = pinnpid.Mlp.load(f"{ROOT}/models/{plant}.pinn").state_box
+    return [FLOOR_FRACTION * float(box[1][i] - box[0][i]) for i in range(len(box[0]))]
+
+
+def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, deterministic: int) -> CaseResult:
+    timed = {"budget_us": budget_us}
+    a_options = {**adaptive, **timed}
+    if deterministic:
+        a_options.update(deterministic=True, max_iterations=deterministic)
+    a = run(case, "adaptive", a_options)
+    fixed = run(case, "fixed", {})
+    tuned = run(case, "tuned", {})
+    mpc = run(case, "nominal-mpc", timed)
+    result = CaseResult(case)
+    add = result.bars.append
+    add(Bar("IAE <= tuned fixed PID", iae(a), iae(tuned), iae(a) <= iae(tuned)))
+    floor = floor_of(case.scenario)
+    for ca, cf, cm in zip(a["coordinates"], fixed["coordinates"], mpc["coordinates"]):
+        i = ca["index"]
+        for s, (la, lf) in enumerate(zip(ca["late_error"], cf["late_error"])):
+            bound = max(lf, floor[i])
+            add(Bar(f"late error x{i} seg {s} <= fixed (floor {floor[i]:.1e})", la, bound, la <= bound))
+        for s, (ta, tf, tm) in enumerate(zip(ca["settling_time_s"], cf["settling_time_s"], cm["settling_time_s"])):
+            if tf is None:
+                continue  # the fixed PID does not settle this segment: no bar from it
+            bounds = [tf] + ([MPC_SETTLING_FACTOR * tm] if tm is not None else [])
+            bound = min(bounds)
+            add(Bar(f"settling x{i} seg {s} <= fixed, 1.2 x MPC", math.inf if ta is None else ta, bound,
+                    ta is not None and ta <= bound + 1e-9))
+    for j, (ta, tf) in enumerate(zip(a["input_total_variation"], fixed["input_total_variation"])):
+        add(Bar(f"input TV u{j} <= {TV_FACTOR} x fixed", ta, TV_FACTOR * tf, ta <= TV_FACTOR * tf))
+    if "min_stability_margin" in a and case.scenario.endswith("stable"):
+        margin = a["min_stability_margin"]
+        add(Bar("min frozen-gain margin > 0", margin, 0.0, margin > 0.0))
+    return result
+
+
+def parse_value(text: str) -> Any:
+    parts = text.split(",")
+    values = []
+    for p in parts:
+        try:
+            values.append(float(p))
+        except ValueError:
+            values.append(p)
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--budget-us", type=float, default=20000.0)
+    parser.add_argument("--deterministic", type=int, default=0, metavar="N")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--case", action="append", help="only cases whose label contains this")
+    parser.add_argument("--check", action="store_true")
+    parser.add_argument("--json")
+    parser.add_argument("--quiet", action="store_true", help="only the failing bars and the summary")
+    args = parser.parse_args()
+    adaptive = dict(ADAPTIVE)
+    for item in args.set:
+        key, _, value = item.partition("=")
+        adaptive[key] = parse_value(value)
+    cases = [c for c in CASES if not args.case or any(s in c.label for s in args.case)]
+    results = []
+    for case in cases:
+        r = check_case(case, adaptive, args.budget_us, args.deterministic)
+        results.append(r)
+        failed = sum(not b.ok for b in r.bars)
+        print(f"{case.label}: {len(r.bars) - failed} of {len(r.bars)} bars met")
+        for b in r.bars:
+            if not args.quiet or not b.ok:
+                print(f"  {'ok  ' if b.ok else 'FAIL'} {b.what}: {b.value:.4g} (bound {b.bound:.4g})")
+        sys.stdout.flush()
+    total = sum(len(r.bars) for r in results)
+    failed = sum(not b.ok for r in results for b in r.bars)
+    print(f"settings {adaptive or 'defaults'}, budget {args.budget_us:g} us"
+          f"{f', deterministic {args.deterministic} iterations' if args.deterministic else ''}: "
+          f"{total - failed} of {total} bars met")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([{"case": r.case.label, "bars": [b.__dict__ for b in r.bars]} for r in results], f, indent=1)
+    return 1 if args.check and failed else 0
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+if __name__ == "__main__":
+    sys.exit(main())
