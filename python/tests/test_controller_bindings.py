@@ -120,3 +120,23 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     assert not np.array_equal(tuned["gains"][0], pinnpid.run_scenario("msd-servo", "fixed")["gains"][0])
     with pytest.raises(ValueError, match=r"--gains needs 3 values \(2 given\)"):
         pinnpid.run_scenario("msd-servo", "fixed", gains=[1.0, 2.0])
+
+
+def test_the_pid_block_api_from_python() -> None:
+    msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 0,
+           "derivative_setpoint_weight": [0.0, 1.0], "setpoint_weight": [1.0, 1.0], "innovation_limit": 0.0}
+    ctl = pinnpid.AdaptivePid(MSD, msd)
+    ctl.set_gains(np.array([1.0, 0.0, 0.0]), adapt=False)
+    ctl.set_feedforward(np.array([0.25]))
+    x, ref = np.array([0.1, 0.0]), np.array([0.3, 0.0])
+    # Kp e + u_ff with the gains bypassing the optimiser.
+    assert ctl.step(x, ref)["input"][0] == pytest.approx(0.2 + 0.25, abs=1e-15)
+    ctl.set_manual(np.array([-0.5]))
+    manual = ctl.step(x, ref)
+    assert manual["input"][0] == -0.5 and manual["status"] == "manual"
+    ctl.set_automatic()
+    assert ctl.step(x, ref)["status"] == "gains_frozen"
+    with pytest.raises(ValueError, match="set_gains: expected 3 gains"):
+        ctl.set_gains(np.array([1.0]), adapt=True)
+    with pytest.raises(ValueError, match="set_feedforward: expected 1 finite values"):
+        ctl.set_feedforward(np.array([np.nan]))

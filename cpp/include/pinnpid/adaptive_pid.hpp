@@ -208,6 +208,14 @@ class AdaptivePid {
     out.model_bias = problem_.model_bias();
     prepare_initial_conditions(state);
 
+    if (manual_) {
+      out.termination = Termination::kManual;
+      track_manual_input();
+      hold_prediction(out);
+      apply(out, manual_input_);
+      return finish(out, start_ns, timed);
+    }
+
     if (!in_domain(measured) || !in_domain(state)) {
       out.faults |= status_bit(StepStatus::kMeasurementOutOfDomain);
       apply_fallback(out);
@@ -234,6 +242,50 @@ class AdaptivePid {
   // Changes the iteration cap from the next step on (in deterministic mode, the budget).
   void set_max_iterations(int iterations) noexcept { settings_.max_iterations = iterations > 0 ? iterations : 0; }
   bool gains_frozen() const noexcept { return frozen_; }
+
+  // Externally supplied gains (gain scheduling), F order as StepResult::gains: clipped to the
+  // gain box and, with adapt = false, applied as they are from the next step on (the optimiser
+  // bypassed: freeze_gains(true)); with adapt = true, the warm start of the next optimisation
+  // (every vector of a per-step schedule). Returns false, changing nothing, for a wrong size,
+  // a non-finite entry or gains that violate the constraint.
+  bool set_gains(const GainVector& gains, bool adapt) noexcept {
+    const int p = gain_count();
+    if (error_ || gains.size() != p || !gains.allFinite()) return false;
+    GainVector clipped = gains;
+    for (int a = 0; a < p; ++a) {
+      clipped(a) = clipped(a) < settings_.gain_lower(a) ? settings_.gain_lower(a) : clipped(a);
+      clipped(a) = clipped(a) > settings_.gain_upper(a) ? settings_.gain_upper(a) : clipped(a);
+    }
+    if (!problem_.feasible(clipped.data())) return false;
+    last_good_gains_ = clipped;
+    for (int k = 0; k < problem_.gain_vectors(); ++k) parameters_.segment(k * p, p) = clipped;
+    frozen_ = !adapt;
+    return true;
+  }
+
+  // Feed-forward input u_ff, added to the PID output in the rollout (held over the horizon) and
+  // in the applied law until changed (reset() keeps it). Returns false, changing nothing, for a
+  // non-finite entry.
+  bool set_feedforward(const InputVector& feedforward) noexcept {
+    if (!feedforward.allFinite()) return false;
+    problem_.feedforward() = feedforward;
+    return true;
+  }
+
+  // Manual mode: from the next step on, step() applies `input` (clamped to the input box; a
+  // non-finite entry holds the last input) with status kManual, and the controller state keeps
+  // tracking the measurement. For kPerCoordinate gains the error integral of each coordinate
+  // with Ki != 0 is back-calculated every manual step so that the PID law with the held gains
+  // gives the manual input: switching back (set_automatic()) starts from it without a bump.
+  void set_manual(const InputVector& input) noexcept {
+    manual_ = true;
+    for (int i = 0; i < kInputSize; ++i) {
+      manual_input_(i) = std::isfinite(static_cast<double>(input(i))) ? input(i) : input_previous_(i);
+    }
+    manual_input_ = settings_.input_box.clamp(manual_input_);
+  }
+  void set_automatic() noexcept { manual_ = false; }
+  bool manual() const noexcept { return manual_; }
 
   // The horizon cost at `parameters` (parameter_count() entries) for the measured state and
   // reference as step() would see them now, without changing the controller; also its
@@ -290,6 +342,9 @@ class AdaptivePid {
       return "the weights Q, Q_T and R must be finite and non-negative";
     }
     if (!(s.regularization_weight >= Scalar(0))) return "regularization_weight must be non-negative";
+    if (!s.setpoint_weight.allFinite() || !s.derivative_setpoint_weight.allFinite()) {
+      return "setpoint_weight and derivative_setpoint_weight must be finite";
+    }
     if (!(s.input_rate_weight.array() >= Scalar(0)).all() || !s.input_rate_weight.allFinite()) {
       return "input_rate_weight must be finite and non-negative";
     }
@@ -371,7 +426,9 @@ class AdaptivePid {
       z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
       model_->forward_and_jacobian(z, y, jacobian_, workspace_);
       problem_.initial_integral().setZero();
-      problem_.initial_derivative() = (columns.col(0) - settings_.reference_init) / dt - jacobian_.col(0);
+      const State step = columns.col(0) - settings_.reference_init;
+      problem_.initial_derivative() =
+          (step - problem_.derivative_setpoint_offset().cwiseProduct(step)) / dt - jacobian_.col(0);
       return;
     }
     // Trapezoid on the measured errors over the (gap_ intervals long) last interval, with the
@@ -386,7 +443,8 @@ class AdaptivePid {
       integral(l) = detail::safe_clip(integral(l), -settings_.integral_limit, settings_.integral_limit, Scalar(0));
     }
     problem_.initial_integral() = integral;
-    problem_.initial_derivative() = (error_now - error_before) / span;
+    problem_.initial_derivative() =
+        (error_now - error_before - problem_.derivative_setpoint_offset().cwiseProduct(columns.col(0) - r_previous_)) / span;
   }
 
   // Whether adding `increment` to e_int of coordinate l would push an input that saturated in
@@ -645,6 +703,21 @@ class AdaptivePid {
     apply(out, output);
   }
 
+  // Bumpless transfer: the error integral of each coordinate i with Ki_i != 0 such that the
+  // PID law with the last good gains gives the manual input (kPerCoordinate only).
+  void track_manual_input() noexcept {
+    if (settings_.gain_structure != GainStructure::kPerCoordinate) return;
+    InputVector output;
+    problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
+    for (int i = 0; i < kInputSize; ++i) {
+      const Scalar ki = last_good_gains_(kInputSize + i);
+      if (!(std::fabs(ki) > Scalar(0))) continue;
+      Scalar& integral = problem_.initial_integral()(i);
+      integral = detail::safe_clip(integral + (manual_input_(i) - output(i)) / ki, -settings_.integral_limit,
+                                   settings_.integral_limit, integral);
+    }
+  }
+
   // The PID law with the last good gains on the measured error, clamped (also the frozen-gain
   // step).
   void apply_fallback(StepResult& out) noexcept {
@@ -717,6 +790,8 @@ class AdaptivePid {
 
   // Controller state.
   bool frozen_ = false;
+  bool manual_ = false;
+  InputVector manual_input_ = InputVector::Zero();
   bool has_previous_ = false;
   bool has_reference_ = false;
   int gap_ = 1;

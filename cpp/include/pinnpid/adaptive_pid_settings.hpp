@@ -160,6 +160,14 @@ struct AdaptivePidSettings {
   // only; the other schedules have one gain vector). 0: none.
   Scalar gain_smoothness_weight = Scalar(0);
   StateVector reference_init = StateVector::Zero();    // x_ref_init of e_deri_0
+  // Setpoint weights of the PID law (ISA form), per state coordinate, in the rollout and the
+  // applied law: the proportional term acts on b .* x_ref - x (and, with kVelocityError, the
+  // derivative term on the velocity entries' b .* v_ref - v), the error-difference derivative
+  // on the differences of c .* x_ref - x; the integral and the cost always on x_ref - x. b = c
+  // = 1: the paper's law. c = 0 removes the derivative kick at a reference step, b < 1 the
+  // proportional kick.
+  StateVector setpoint_weight = StateVector::Ones();             // b
+  StateVector derivative_setpoint_weight = StateVector::Ones();  // c
 
   GainStructure gain_structure = GainStructure::kPerCoordinate;
   DerivativeSignal derivative_signal = DerivativeSignal::kErrorDifference;

@@ -12,6 +12,7 @@ enum class Termination : int {
   kBudgetExhausted = 2,  // one more iteration would have overrun the time budget
   kSkipped = 3,          // no optimisation ran (a fault forced the fallback, see StepStatus)
   kFrozen = 4,           // no optimisation ran: the gains are frozen (AdaptivePid::freeze_gains)
+  kManual = 5,           // no optimisation ran: manual mode (AdaptivePid::set_manual)
 };
 
 // The outcome of a step, most severe first: when several apply, status is the first of them in
@@ -53,9 +54,11 @@ enum class StepStatus : int {
   kBudgetExhausted = 9,
   // The gains are frozen (AdaptivePid::freeze_gains): the PID law with the held gains.
   kGainsFrozen = 10,
+  // Manual mode (AdaptivePid::set_manual): the operator's input, the integral tracking it.
+  kManual = 11,
 };
 
-inline constexpr int kStepStatusCount = 11;
+inline constexpr int kStepStatusCount = 12;
 
 constexpr std::uint32_t status_bit(StepStatus status) noexcept {
   return std::uint32_t{1} << static_cast<int>(status);
@@ -71,6 +74,8 @@ constexpr StepStatus status_of(Termination termination) noexcept {
       return StepStatus::kBudgetExhausted;
     case Termination::kFrozen:
       return StepStatus::kGainsFrozen;
+    case Termination::kManual:
+      return StepStatus::kManual;
     case Termination::kSkipped:
       break;
   }
@@ -109,6 +114,8 @@ constexpr const char* to_string(StepStatus status) noexcept {
       return "budget_exhausted";
     case StepStatus::kGainsFrozen:
       return "gains_frozen";
+    case StepStatus::kManual:
+      return "manual";
   }
   return "unknown";
 }
@@ -125,6 +132,8 @@ constexpr const char* to_string(Termination termination) noexcept {
       return "skipped";
     case Termination::kFrozen:
       return "frozen";
+    case Termination::kManual:
+      return "manual";
   }
   return "unknown";
 }

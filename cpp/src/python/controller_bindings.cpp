@@ -58,6 +58,10 @@ class ControllerHandle {
   virtual void reset() = 0;
   virtual void calibrate(const Vector& x, const Eigen::MatrixXd& reference) = 0;
   virtual void freeze_gains(bool frozen) = 0;
+  virtual void set_gains(const Vector& gains, bool adapt) = 0;
+  virtual void set_feedforward(const Vector& feedforward) = 0;
+  virtual void set_manual(const Vector& input) = 0;
+  virtual void set_automatic() = 0;
   virtual int state_size() const = 0;
 };
 
@@ -129,6 +133,25 @@ class ControllerImpl final : public ControllerHandle {
     controller_->calibrate(state, reference);
   }
   void freeze_gains(bool frozen) override { controller_->freeze_gains(frozen); }
+  void set_gains(const Vector& gains, bool adapt) override {
+    if (gains.size() != controller_->gain_count()) {
+      throw py::value_error("set_gains: expected " + std::to_string(controller_->gain_count()) + " gains");
+    }
+    typename Controller::GainVector g = gains;
+    if (!controller_->set_gains(g, adapt)) {
+      throw py::value_error("set_gains: the gains must be finite and satisfy the gain constraint");
+    }
+  }
+  void set_feedforward(const Vector& feedforward) override {
+    if (feedforward.size() != M || !controller_->set_feedforward(feedforward)) {
+      throw py::value_error("set_feedforward: expected " + std::to_string(M) + " finite values");
+    }
+  }
+  void set_manual(const Vector& input) override {
+    if (input.size() != M) throw py::value_error("set_manual: expected " + std::to_string(M) + " values");
+    controller_->set_manual(input);
+  }
+  void set_automatic() override { controller_->set_automatic(); }
   int state_size() const override { return N; }
 
  private:
@@ -201,6 +224,8 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_state_gain") s.estimator.state_gain = vector_from(v, N, key);
     else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, N, key);
     else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, N, key);
+    else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, N, key);
+    else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, N, key);
     else throw py::value_error("settings: unknown key '" + key + "'");
   }
 
@@ -347,7 +372,14 @@ void bind_controller(py::module_& mod) {
             c.calibrate(x, reference_columns(ref));
           },
           py::arg("x"), py::arg("reference"))
-      .def("freeze_gains", &ControllerHandle::freeze_gains, py::arg("frozen"));
+      .def("freeze_gains", &ControllerHandle::freeze_gains, py::arg("frozen"))
+      .def("set_gains", &ControllerHandle::set_gains, py::arg("gains"), py::arg("adapt"),
+           "Externally supplied gains: applied as they are (adapt=False) or the next warm start.")
+      .def("set_feedforward", &ControllerHandle::set_feedforward, py::arg("feedforward"),
+           "Feed-forward input added to the PID output, in the rollout and the applied law.")
+      .def("set_manual", &ControllerHandle::set_manual, py::arg("input"),
+           "Manual mode: apply `input`; the integral tracks it for a bumpless return.")
+      .def("set_automatic", &ControllerHandle::set_automatic, "Back to automatic.");
 
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "

@@ -1,7 +1,8 @@
 // Zero heap allocations in AdaptivePid::step() after construction (and in reset() and cost()),
 // for both committed models, double and float, every gain schedule, with and without the
-// barrier, timed and deterministic, with and without the state estimator, including every
-// fallback path. Counted by
+// barrier, timed and deterministic, with and without the state estimator, with the PID block's
+// setpoint weights, feed-forward, external gains and manual mode, including every fallback
+// path. Counted by
 // support/allocation_counter.hpp (operator new, malloc family, Eigen's own guard).
 #include "support/allocation_counter.hpp"
 
@@ -19,9 +20,11 @@ using allocation_counter::AllocationWindow;
 using pinnpid::GainSchedule;
 
 // Closed loop on the model itself (the next state is the predicted one), with a reference step
-// half way and every kind of bad input on the way.
+// half way and every kind of bad input on the way; with `pid_block`, also feed-forward, a
+// manual phase and externally supplied gains.
 template <class Controller>
-void run_steps(Controller& controller, typename Controller::State x, typename Controller::State target) {
+void run_steps(Controller& controller, typename Controller::State x, typename Controller::State target,
+               bool pid_block = false) {
   using State = typename Controller::State;
   using Scalar = typename Controller::Scalar;
   const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
@@ -34,6 +37,12 @@ void run_steps(Controller& controller, typename Controller::State x, typename Co
     if (k == 8) measured(0) = Scalar(50);                             // far outside the training box
     auto window = reference;
     if (k == 15) window(0, 3) = std::numeric_limits<Scalar>::infinity();  // broken reference
+    if (pid_block) {
+      if (k == 3) controller.set_feedforward(Controller::InputVector::Constant(Scalar(0.05)));
+      if (k == 10) controller.set_manual(Controller::InputVector::Constant(Scalar(0.1)));
+      if (k == 13) controller.set_automatic();
+      if (k == 18) controller.set_gains(controller.settings().gain_upper, true);
+    }
     const auto& result = controller.step(measured, window);
     if (!result.input.allFinite()) ADD_FAILURE() << "non-finite input at step " << k;
     if (k != 5 && k != 8) x = controller.predicted_state(1);
@@ -45,7 +54,7 @@ template <class Model, class Settings, class Constraint = pinnpid::NoGainConstra
 void expect_allocation_free(const Model& model, Settings settings, typename Settings::StateVector x0,
                             typename Settings::StateVector target, const char* what) {
   for (GainSchedule schedule : {GainSchedule::kHeld, GainSchedule::kPerStep, GainSchedule::kOneStepAhead}) {
-    for (int variant = 0; variant < 4; ++variant) {
+    for (int variant = 0; variant < 5; ++variant) {
       const bool deterministic = variant != 1;
       settings.gain_schedule = schedule;
       settings.deterministic = deterministic;
@@ -58,13 +67,16 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.estimator.state_gain.setConstant(0.5);
       settings.estimator.disturbance_gain.setConstant(0.1);
       settings.estimator.model_bias_gain.setConstant(0.1);
+      // The PID block: setpoint weights, and feed-forward, manual mode and external gains below.
+      settings.setpoint_weight.setConstant(variant == 4 ? 0.5f : 1.0f);
+      settings.derivative_setpoint_weight.setConstant(variant == 4 ? 0.0f : 1.0f);
       settings.max_iterations = 10;
       settings.budget_us = 2000.0;
       using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;
       auto controller = std::make_unique<Controller>(model.net, settings);  // setup: may allocate
-      run_steps(*controller, x0, target);  // warm up caches outside the window
+      run_steps(*controller, x0, target, variant == 4);  // warm up caches outside the window
       AllocationWindow window;
-      run_steps(*controller, x0, target);
+      run_steps(*controller, x0, target, variant == 4);
       window.stop();
       EXPECT_EQ(window.operator_new_calls(), 0) << what << " schedule " << static_cast<int>(schedule) << " variant " << variant;
       EXPECT_EQ(window.malloc_calls(), 0) << what << " schedule " << static_cast<int>(schedule) << " variant " << variant;

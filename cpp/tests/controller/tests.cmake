@@ -17,6 +17,7 @@ pinnpid_add_gtest(pinnpid_controller_allocation_tests CI_SANITIZE SOURCES ${_pin
 target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp
   ${_pinnpid_controller_tests}/copy_safety_test.cpp
+  ${_pinnpid_controller_tests}/pid_block_test.cpp
   ${_pinnpid_controller_tests}/state_estimator_test.cpp)
 
 # Real-clock budget tests.

@@ -3,11 +3,12 @@
 // model Jacobians of the rollout. All storage is fixed-size and lives in the object.
 //
 // Rollout, j = 0..T-1 (x_0, e_int_0, e_deri_0 given; r_j the reference columns):
-//   e_j = r_j - x_j,  E_j = [e_j; e_int_j; e_deri_j],  v_j = F_j E_j,  u_j = sat(v_j)
+//   e_j = r_j - x_j,  E_j = [e_j - (1 - b) r_j; e_int_j; e_deri_j],  v_j = F_j E_j + u_ff,
+//   u_j = sat(v_j)      (b, c: setpoint weights; u_ff: the feed-forward input, held)
 //   x_{j+1} = phi(dT, x_j, u_j) + b      (b: the estimated model bias, constant; zero by default)
 //   e_int_{j+1} = e_int_j + dT r_j - sum_q w_q (phi(tau_q, x_j, u_j) + (tau_q / dT) b)
 //                 (quadrature, phi(0) = x_j)
-//   e_deri_{j+1} = (e_{j+1} - e_j) / dT
+//   e_deri_{j+1} = (e_{j+1} - e_j) / dT - (1 - c) (r_{j+1} - r_j) / dT
 // Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j + du_j'S du_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T
 //          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
 // with du_j = u_j - u_{j-1} (u_{-1} the input applied in the last interval) and
@@ -20,8 +21,9 @@
 //   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d,
 //   dC/du_j = B_j' gy + dT R u_j + dT S (du_j - du_{j+1}) (+ midpoint; du_T = 0)
 //   dC/dv_j = sat'(v_j) dC/du_j,  gE = F_j' dC/dv_j,  dC/dF_j = dC/dv_j E_j' + mu dTheta/dF_j
-// where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian (b does not
-// depend on the gains, so it adds nothing to the adjoint).
+// where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian (the model
+// bias, the setpoint-weight terms and u_ff do not depend on the gains or the states, so they
+// add nothing to the adjoint).
 #pragma once
 
 #include <array>
@@ -90,6 +92,10 @@ class HorizonProblem {
     r_ = settings.input_weight;
     mu_ = settings.regularization_weight;
     rate_weight_ = settings.input_rate_weight;
+    p_setpoint_off_ = State::Ones() - settings.setpoint_weight;
+    d_setpoint_off_ = State::Ones() - settings.derivative_setpoint_weight;
+    setpoint_weighted_ = (p_setpoint_off_.array() != Scalar(0)).any() || (d_setpoint_off_.array() != Scalar(0)).any();
+    feedforward_.setZero();
     rate_active_ = (rate_weight_.array() != Scalar(0)).any();
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
@@ -152,21 +158,26 @@ class HorizonProblem {
   ReferenceColumns& reference() noexcept { return reference_; }
   // u_{-1} of the input-rate term: the input applied in the last interval.
   InputVector& previous_input() noexcept { return u_previous_; }
+  // u_ff, added to the PID output in the rollout and the applied law (zero after configure()).
+  InputVector& feedforward() noexcept { return feedforward_; }
+  // (1 - c) of the error-difference derivative (AdaptivePid needs it for e_deri_0).
+  const State& derivative_setpoint_offset() const noexcept { return d_setpoint_off_; }
   // b, added to every predicted interval (zero after configure()).
   State& model_bias() noexcept { return bias_; }
   const State& model_bias() const noexcept { return bias_; }
   // F_c of Theta, gains() entries (zero after configure()).
   Scalar* gain_centre() noexcept { return gain_centre_.data(); }
 
-  // PID output v = F E for the gains `gains` (one gain vector) and the error vector E.
+  // PID output v = F E + u_ff for the gains `gains` (one gain vector) and the error vector E.
   void pid_output(const Scalar* gains, const ErrorVector& error, InputVector& v) const noexcept {
-    v.setZero();
+    v = feedforward_;
     for (int a = 0; a < gains_; ++a) v(row(a)) += gains[a] * error(col(a));
   }
 
   ErrorVector initial_error_vector() const noexcept {
     ErrorVector error;
     error << reference_.col(0) - x_[0], ei_[0], ed_[0];
+    if (setpoint_weighted_) error.template head<N>() -= p_setpoint_off_.cwiseProduct(reference_.col(0));
     return error;
   }
 
@@ -210,6 +221,7 @@ class HorizonProblem {
       const Scalar* gains = gains_of(values, j);
       e_[s] = reference_.col(j) - x_[s];
       error_[s] << e_[s], ei_[s], ed_[s];
+      if (setpoint_weighted_) error_[s].template head<N>() -= p_setpoint_off_.cwiseProduct(reference_.col(j));
       pid_output(gains, error_[s], v_[s]);
       for (int i = 0; i < M; ++i) {
         Scalar slope;
@@ -232,6 +244,7 @@ class HorizonProblem {
       ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
       e_[s + 1] = reference_.col(j + 1) - x_[s + 1];
       ed_[s + 1] = (e_[s + 1] - e_[s]) / dt_;
+      if (setpoint_weighted_) ed_[s + 1] -= d_setpoint_off_.cwiseProduct(reference_.col(j + 1) - reference_.col(j)) / dt_;
       cost += half * dt_ * (e_[s].dot(q_.cwiseProduct(e_[s])) + u_[s].dot(r_.cwiseProduct(u_[s])));
       if (rate_active_) {
         const InputVector du = u_[s] - (j == 0 ? u_previous_ : u_[s - 1]);
@@ -378,7 +391,11 @@ class HorizonProblem {
   bool rate_active_ = false;
   Scalar smoothness_ = Scalar(0);
   InputVector u_previous_ = InputVector::Zero();
+  InputVector feedforward_ = InputVector::Zero();
   State bias_ = State::Zero();
+  State p_setpoint_off_ = State::Zero();  // 1 - b
+  State d_setpoint_off_ = State::Zero();  // 1 - c
+  bool setpoint_weighted_ = false;
   std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
