@@ -43,7 +43,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 #: Statuses that mean "nothing went wrong at this step".
 # Statuses of a normal step (how the optimiser stopped); anything else is a fault and is marked.
-NORMAL_STATUSES = frozenset({"converged", "iteration_limit", "budget_exhausted", "gains_frozen",
+NORMAL_STATUSES = frozenset({"converged", "iteration_limit", "budget_exhausted", "gains_frozen", "manual",
                              "acceptable", "-"})
 
 #: Columns after x*, ref*, u*, gain* in trajectory.csv, in this order.

@@ -268,7 +268,7 @@ constexpr double kFaultRecoveryBand = 0.02;
 
 bool is_normal_status(const std::string& status) {
   return status == "converged" || status == "iteration_limit" || status == "budget_exhausted" ||
-         status == "gains_frozen" || status == "acceptable" || status == "-";
+         status == "gains_frozen" || status == "manual" || status == "acceptable" || status == "-";
 }
 
 }  // namespace
