@@ -131,6 +131,7 @@ class AdaptivePid {
     disturbance_.setZero();
     problem_.model_bias().setZero();
     integral_.setZero();
+    derivative_.setZero();
     last_reference_.setZero();
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
     output_previous_ = input_previous_;
@@ -345,6 +346,9 @@ class AdaptivePid {
     if (!s.setpoint_weight.allFinite() || !s.derivative_setpoint_weight.allFinite()) {
       return "setpoint_weight and derivative_setpoint_weight must be finite";
     }
+    if (!(s.derivative_filter_time >= Scalar(0)) || !std::isfinite(static_cast<double>(s.derivative_filter_time))) {
+      return "derivative_filter_time must be finite and non-negative";
+    }
     if (!(s.input_rate_weight.array() >= Scalar(0)).all() || !s.input_rate_weight.allFinite()) {
       return "input_rate_weight must be finite and non-negative";
     }
@@ -445,6 +449,11 @@ class AdaptivePid {
     problem_.initial_integral() = integral;
     problem_.initial_derivative() =
         (error_now - error_before - problem_.derivative_setpoint_offset().cwiseProduct(columns.col(0) - r_previous_)) / span;
+    if (problem_.derivative_filtered()) {
+      // The filter over the last span (a = T_f / (T_f + span)), from the last committed value.
+      const Scalar a = settings_.derivative_filter_time / (settings_.derivative_filter_time + span);
+      problem_.initial_derivative() = a * derivative_ + (Scalar(1) - a) * problem_.initial_derivative();
+    }
   }
 
   // Whether adding `increment` to e_int of coordinate l would push an input that saturated in
@@ -738,6 +747,7 @@ class AdaptivePid {
     last_reference_ = r_previous_ + disturbance_;  // as given, for load_reference()
     has_reference_ = true;
     integral_ = problem_.initial_integral();
+    derivative_ = problem_.initial_derivative();
     input_previous_ = out.input;
     for (int i = 0; i < kInputSize; ++i) output_previous_(i) = std::isfinite(static_cast<double>(output(i))) ? output(i) : out.input(i);
     has_previous_ = true;
@@ -798,6 +808,7 @@ class AdaptivePid {
   State x_previous_ = State::Zero();
   State r_previous_ = State::Zero();
   State integral_ = State::Zero();
+  State derivative_ = State::Zero();  // e_deri of the last committed step (the derivative filter's state)
   State last_reference_ = State::Zero();
   // The model's prediction of this step's measurement, and the estimator's output
   // disturbance (StateEstimatorSettings).

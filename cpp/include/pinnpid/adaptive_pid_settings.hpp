@@ -167,7 +167,12 @@ struct AdaptivePidSettings {
   // = 1: the paper's law. c = 0 removes the derivative kick at a reference step, b < 1 the
   // proportional kick.
   StateVector setpoint_weight = StateVector::Ones();             // b
+  // Time constant T_f [s] of a first-order filter on the error-difference derivative, in the
+  // rollout and the applied law: e_deri <- a e_deri + (1 - a) (raw difference), a = T_f / (T_f
+  // + dT) (backward Euler). 0: unfiltered, the paper's. The velocity-error derivative is not
+  // filtered.
   StateVector derivative_setpoint_weight = StateVector::Ones();  // c
+  Scalar derivative_filter_time = Scalar(0);                       // T_f
 
   GainStructure gain_structure = GainStructure::kPerCoordinate;
   DerivativeSignal derivative_signal = DerivativeSignal::kErrorDifference;

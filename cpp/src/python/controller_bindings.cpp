@@ -226,6 +226,7 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, N, key);
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, N, key);
     else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, N, key);
+    else if (key == "derivative_filter_time") s.derivative_filter_time = real();
     else throw py::value_error("settings: unknown key '" + key + "'");
   }
 
@@ -283,6 +284,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "input_rate") options.input_rate_weight = py::cast<double>(value);
     else if (key == "gain_centre") options.gain_centre = py::cast<std::string>(value);
     else if (key == "gain_smoothness") options.gain_smoothness = py::cast<double>(value);
+    else if (key == "derivative_filter") options.derivative_filter = py::cast<double>(value);
     else if (key == "gains") options.gains = vector_from(value, -1, key);
     else if (key == "barrier") {
       const auto rho = py::cast<std::pair<double, double>>(value);

@@ -112,6 +112,7 @@ class AdaptiveLoop : public LoopController {
     s.input_rate_weight.setConstant(options.input_rate_weight);
     s.gain_regularization = parse_gain_centre(options.gain_centre);
     s.gain_smoothness_weight = options.gain_smoothness;
+    s.derivative_filter_time = options.derivative_filter;
     if (options.barrier_rho_start > 0.0) s.barrier.rho_start = options.barrier_rho_start;
     if (options.barrier_rho_end > 0.0) s.barrier.rho_end = options.barrier_rho_end;
     if (options.estimator_state_gain >= 0.0) {
@@ -521,6 +522,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"input_rate", std::to_string(options.input_rate_weight)},
                      {"gain_centre", options.gain_centre},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
+                     {"derivative_filter", std::to_string(options.derivative_filter)},
                      {"barrier", options.barrier_rho_start > 0.0 ? std::to_string(options.barrier_rho_start) + "," +
                                                                         std::to_string(options.barrier_rho_end)
                                                                   : "default"},

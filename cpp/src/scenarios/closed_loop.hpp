@@ -63,6 +63,8 @@ struct RunOptions {
   double gain_smoothness = 0.0;
   // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:
   // the settings' default (the paper's 1e4 -> 1e-3).
+  // T_f of the derivative filter [s] (AdaptivePidSettings::derivative_filter_time); 0: none.
+  double derivative_filter = 0.0;
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;

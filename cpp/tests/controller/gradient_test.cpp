@@ -254,20 +254,24 @@ TEST(ModelBiasGradient, MatchesCentralDifferencesWithALearntBias) {
 }
 
 // The PID block's setpoint weights (b on the proportional term, c on the error-difference
-// derivative) and a feed-forward input, with a reference step inside the horizon so that c
-// matters: the weights change only values, not the adjoint, which this checks end to end.
-TEST(PidBlockGradient, SetpointWeightsAndFeedforwardMatchCentralDifferences) {
+// derivative), a feed-forward input and the derivative filter, with a reference step inside the
+// horizon so that c matters: the weights change only values, the filter adds its recursion to
+// the adjoint; both checked end to end.
+TEST(PidBlockGradient, SetpointWeightsFeedforwardAndDerivativeFilterMatchCentralDifferences) {
   static const auto model = pinnpid_test::load_manipulator<double>();
-  for (auto schedule : {GainSchedule::kPerStep, GainSchedule::kHeld}) {
+  for (auto [schedule, filter] : {std::pair{GainSchedule::kPerStep, 0.0}, std::pair{GainSchedule::kHeld, 0.0},
+                                  std::pair{GainSchedule::kPerStep, 0.5}, std::pair{GainSchedule::kHeld, 0.5}}) {
     auto settings = pinnpid_test::manipulator_settings(model);
     settings.deterministic = true;
     settings.gain_schedule = schedule;
+    settings.derivative_filter_time = filter;
     settings.setpoint_weight << 0.5, 0.7, 1.0, 1.0;
     settings.derivative_setpoint_weight << 0.0, 0.3, 1.0, 1.0;
     pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> controller(model.net, settings);
     auto plain_settings = settings;
     plain_settings.setpoint_weight.setOnes();
     plain_settings.derivative_setpoint_weight.setOnes();
+    plain_settings.derivative_filter_time = 0.0;
     pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> plain(model.net, plain_settings);
     ASSERT_TRUE(controller.set_feedforward(Eigen::Vector2d(0.05, -0.03)));
     Eigen::Matrix<double, 4, 21> reference = Eigen::Matrix<double, 4, 21>::Zero();
@@ -277,12 +281,20 @@ TEST(PidBlockGradient, SetpointWeightsAndFeedforwardMatchCentralDifferences) {
     const std::vector<double> parameters = random_parameters(controller, rng, 0.02, {2.0, 2.0, 0.3, 0.3, 0.2, 0.2});
     double scale = 0.0;
     const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
-    std::printf("[ schedule %d ] relative gradient error %.2e (max |dC/dF| %.3g)\n", static_cast<int>(schedule), error,
-                scale);
+    std::printf("[ schedule %d, T_f %.1f ] relative gradient error %.2e (max |dC/dF| %.3g)\n",
+                static_cast<int>(schedule), filter, error, scale);
     EXPECT_LE(error, 1e-6);
     const double with = controller.cost(x, reference, parameters.data());
     const double without = plain.cost(x, reference, parameters.data());
     EXPECT_GT(std::fabs(with - without), 1e-6 * std::fabs(without));
+    if (filter > 0.0) {  // the filter alone changes the rollout too
+      auto unfiltered_settings = settings;
+      unfiltered_settings.derivative_filter_time = 0.0;
+      pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> unfiltered(model.net, unfiltered_settings);
+      unfiltered.set_feedforward(Eigen::Vector2d(0.05, -0.03));
+      const double no_filter = unfiltered.cost(x, reference, parameters.data());
+      EXPECT_GT(std::fabs(with - no_filter), 1e-6 * std::fabs(no_filter));
+    }
   }
 }
 

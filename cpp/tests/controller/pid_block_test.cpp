@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #include "controller_test_support.hpp"
 #include "pinnpid/gain_constraint.hpp"
@@ -51,6 +52,27 @@ TEST(PidBlock, SetpointWeightsRemoveTheProportionalAndDerivativeKicks) {
   EXPECT_LT(std::fabs(plain), 0.9);
   EXPECT_NEAR(plain - without_d, 1.2 * 0.05 / 0.2, 1e-12);
   EXPECT_NEAR(plain - without_p, 1.2 * 0.09, 1e-12);
+}
+
+// The derivative filter in the applied law: on a measured ramp (a constant error slope) with
+// only Kd, the input approaches Kd x slope geometrically with ratio a = T_f / (T_f + dT).
+TEST(PidBlock, DerivativeFilterIsAFirstOrderLagOnTheErrorDifference) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto s = frozen_settings(model);
+  s.initial_gains << 0.0, 0.0, 1.0;
+  s.derivative_filter_time = 0.6;
+  const double a = 0.6 / (0.6 + 0.2), slope = -0.01 / 0.2;  // e = -x, x grows by 0.01 per step
+  Controller controller(model.net, s);
+  controller.freeze_gains(true);
+  std::vector<double> u;
+  for (int k = 0; k < 12; ++k) u.push_back(controller.step(State(0.01 * k, 0.0), State(0.0, 0.0)).input(0));
+  for (std::size_t k = 2; k < u.size(); ++k) {
+    EXPECT_NEAR(u[k] - slope, a * (u[k - 1] - slope), 1e-14) << "step " << k;
+  }
+  std::printf("filtered derivative input: %.5f %.5f %.5f ... %.5f (slope %.3f, a %.2f)\n", u[1], u[2], u[3], u.back(),
+              slope, a);
+  s.derivative_filter_time = -1.0;
+  EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
 }
 
 TEST(PidBlock, FeedforwardAddsToThePidOutputAndRejectsNonFiniteValues) {

@@ -8,7 +8,8 @@
 //   x_{j+1} = phi(dT, x_j, u_j) + b      (b: the estimated model bias, constant; zero by default)
 //   e_int_{j+1} = e_int_j + dT r_j - sum_q w_q (phi(tau_q, x_j, u_j) + (tau_q / dT) b)
 //                 (quadrature, phi(0) = x_j)
-//   e_deri_{j+1} = (e_{j+1} - e_j) / dT - (1 - c) (r_{j+1} - r_j) / dT
+//   e_deri_{j+1} = a e_deri_j + (1 - a) [(e_{j+1} - e_j) / dT - (1 - c) (r_{j+1} - r_j) / dT]
+//                 (a = T_f / (T_f + dT) of the derivative filter; 0 without one)
 // Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j + du_j'S du_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T
 //          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
 // with du_j = u_j - u_{j-1} (u_{-1} the input applied in the last interval) and
@@ -16,9 +17,9 @@
 // GainRegularization). S = 0, w = 0 and F_c = 0 give the paper's (P6).
 //
 // Adjoint: with (gx, gi, gd) = dC/d(x_{j+1}, e_int_{j+1}, e_deri_{j+1}), the adjoint of the
-// model output phi(dT) is gy = gx - gd/dT - w_end gi, and
-//   dC/dx_j     = A_j' gy + gd/dT - w_0 gi - dT Q e_j - gE_e
-//   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d,
+// model output phi(dT) is gy = gx - (1 - a) gd/dT - w_end gi, and
+//   dC/dx_j     = A_j' gy + (1 - a) gd/dT - w_0 gi - dT Q e_j - gE_e
+//   dC/de_int_j = gi + gE_i,   dC/de_deri_j = gE_d + a gd,
 //   dC/du_j = B_j' gy + dT R u_j + dT S (du_j - du_{j+1}) (+ midpoint; du_T = 0)
 //   dC/dv_j = sat'(v_j) dC/du_j,  gE = F_j' dC/dv_j,  dC/dF_j = dC/dv_j E_j' + mu dTheta/dF_j
 // where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian (the model
@@ -96,6 +97,9 @@ class HorizonProblem {
     d_setpoint_off_ = State::Ones() - settings.derivative_setpoint_weight;
     setpoint_weighted_ = (p_setpoint_off_.array() != Scalar(0)).any() || (d_setpoint_off_.array() != Scalar(0)).any();
     feedforward_.setZero();
+    filter_ = settings.derivative_signal == DerivativeSignal::kErrorDifference && settings.derivative_filter_time > Scalar(0)
+                  ? settings.derivative_filter_time / (settings.derivative_filter_time + settings.dt)
+                  : Scalar(0);
     rate_active_ = (rate_weight_.array() != Scalar(0)).any();
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
@@ -162,6 +166,8 @@ class HorizonProblem {
   InputVector& feedforward() noexcept { return feedforward_; }
   // (1 - c) of the error-difference derivative (AdaptivePid needs it for e_deri_0).
   const State& derivative_setpoint_offset() const noexcept { return d_setpoint_off_; }
+  // Whether the error-difference derivative is filtered (AdaptivePid filters e_deri_0 too).
+  bool derivative_filtered() const noexcept { return filter_ != Scalar(0); }
   // b, added to every predicted interval (zero after configure()).
   State& model_bias() noexcept { return bias_; }
   const State& model_bias() const noexcept { return bias_; }
@@ -245,6 +251,7 @@ class HorizonProblem {
       e_[s + 1] = reference_.col(j + 1) - x_[s + 1];
       ed_[s + 1] = (e_[s + 1] - e_[s]) / dt_;
       if (setpoint_weighted_) ed_[s + 1] -= d_setpoint_off_.cwiseProduct(reference_.col(j + 1) - reference_.col(j)) / dt_;
+      if (filter_ != Scalar(0)) ed_[s + 1] = filter_ * ed_[s] + (Scalar(1) - filter_) * ed_[s + 1];
       cost += half * dt_ * (e_[s].dot(q_.cwiseProduct(e_[s])) + u_[s].dot(r_.cwiseProduct(u_[s])));
       if (rate_active_) {
         const InputVector du = u_[s] - (j == 0 ? u_previous_ : u_[s - 1]);
@@ -285,10 +292,11 @@ class HorizonProblem {
     State gi = State::Zero();
     State gd = State::Zero();
     const Scalar inv_dt = Scalar(1) / dt_;
+    const Scalar raw_share = Scalar(1) - filter_;  // d e_deri_{j+1} / d (raw difference)
     for (int j = horizon_ - 1; j >= 0; --j) {
       const std::size_t s = static_cast<std::size_t>(j);
-      const State gy = gx - inv_dt * gd - w_end_ * gi;
-      State gxj = inv_dt * gd - w_start_ * gi;
+      const State gy = gx - raw_share * inv_dt * gd - w_end_ * gi;
+      State gxj = raw_share * inv_dt * gd - w_start_ * gi;
       InputVector gu = InputVector::Zero();
       pull_back(s, dt_, gy, jacobian_end_[s], trace_end_[s], gxj, gu);
       if (simpson) {
@@ -296,7 +304,7 @@ class HorizonProblem {
         pull_back(s, Scalar(0.5) * dt_, gm, jacobian_mid_[s], trace_mid_[s], gxj, gu);
       }
       State gij = gi;
-      State gdj = State::Zero();
+      State gdj = filter_ * gd;
       gxj -= dt_ * q_.cwiseProduct(e_[s]);
       gu += dt_ * r_.cwiseProduct(u_[s]);
       if (rate_active_) {
@@ -396,6 +404,7 @@ class HorizonProblem {
   State p_setpoint_off_ = State::Zero();  // 1 - b
   State d_setpoint_off_ = State::Zero();  // 1 - c
   bool setpoint_weighted_ = false;
+  Scalar filter_ = Scalar(0);  // a of the derivative filter
   std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
