@@ -140,3 +140,9 @@ def test_the_pid_block_api_from_python() -> None:
         ctl.set_gains(np.array([1.0]), adapt=True)
     with pytest.raises(ValueError, match="set_feedforward: expected 1 finite values"):
         ctl.set_feedforward(np.array([np.nan]))
+    wrapping = pinnpid.AdaptivePid(MSD, {**msd, "angle_wraparound": [True, False], "derivative_filter_time": 0.5})
+    wrapping.set_gains(np.array([1.0, 0.0, 0.0]), adapt=False)
+    # 2 pi - 0.1 is -0.1 the short way round.
+    assert wrapping.step(np.array([0.0, 0.0]), np.array([2 * np.pi - 0.1, 0.0]))["input"][0] == pytest.approx(-0.1)
+    with pytest.raises(ValueError, match="angle_wraparound: expected 2 flags"):
+        pinnpid.AdaptivePid(MSD, {**msd, "angle_wraparound": [True]})

@@ -438,9 +438,9 @@ class AdaptivePid {
     // Trapezoid on the measured errors over the (gap_ intervals long) last interval, with the
     // reference of its start held.
     const Scalar span = dt * Scalar(gap_);
-    const State error_now = columns.col(0) - measured;
-    const State error_before = r_previous_ - x_previous_;
-    const State increment = Scalar(0.5) * span * ((r_previous_ - x_previous_) + (r_previous_ - measured));
+    const State error_now = problem_.wrapped(columns.col(0) - measured);
+    const State error_before = problem_.wrapped(r_previous_ - x_previous_);
+    const State increment = Scalar(0.5) * span * (error_before + problem_.wrapped(r_previous_ - measured));
     State integral = integral_;
     for (int l = 0; l < kStateSize; ++l) {
       if (!(settings_.anti_windup && winds_up(l, increment(l)))) integral(l) += increment(l);
@@ -448,7 +448,9 @@ class AdaptivePid {
     }
     problem_.initial_integral() = integral;
     problem_.initial_derivative() =
-        (error_now - error_before - problem_.derivative_setpoint_offset().cwiseProduct(columns.col(0) - r_previous_)) / span;
+        (problem_.wrapped(error_now - error_before) -
+         problem_.derivative_setpoint_offset().cwiseProduct(columns.col(0) - r_previous_)) /
+        span;
     if (problem_.derivative_filtered()) {
       // The filter over the last span (a = T_f / (T_f + span)), from the last committed value.
       const Scalar a = settings_.derivative_filter_time / (settings_.derivative_filter_time + span);

@@ -173,6 +173,11 @@ struct AdaptivePidSettings {
   // filtered.
   StateVector derivative_setpoint_weight = StateVector::Ones();  // c
   Scalar derivative_filter_time = Scalar(0);                       // T_f
+  // Revolute coordinates: their errors x_ref - x are wrapped into [-pi, pi] (std::remainder by
+  // 2 pi) in the PID law, its integral and derivative, and the cost, in the rollout and the
+  // applied law, so that the controller turns the short way round. The model still sees the
+  // states as they are (its training box). None by default.
+  Eigen::Matrix<bool, N, 1> angle_wraparound = Eigen::Matrix<bool, N, 1>::Constant(false);
 
   GainStructure gain_structure = GainStructure::kPerCoordinate;
   DerivativeSignal derivative_signal = DerivativeSignal::kErrorDifference;

@@ -227,6 +227,11 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, N, key);
     else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, N, key);
     else if (key == "derivative_filter_time") s.derivative_filter_time = real();
+    else if (key == "angle_wraparound") {
+      const auto flags = py::cast<std::vector<bool>>(v);
+      if (static_cast<int>(flags.size()) != N) throw py::value_error("angle_wraparound: expected " + std::to_string(N) + " flags");
+      for (int i = 0; i < N; ++i) s.angle_wraparound(i) = flags[static_cast<std::size_t>(i)];
+    }
     else throw py::value_error("settings: unknown key '" + key + "'");
   }
 

@@ -1,7 +1,7 @@
 // Zero heap allocations in AdaptivePid::step() after construction (and in reset() and cost()),
 // for both committed models, double and float, every gain schedule, with and without the
 // barrier, timed and deterministic, with and without the state estimator, with the PID block's
-// setpoint weights, derivative filter, feed-forward, external gains and manual mode, including every fallback
+// setpoint weights, derivative filter, angle wrap-around, feed-forward, external gains and manual mode, including every fallback
 // path. Counted by
 // support/allocation_counter.hpp (operator new, malloc family, Eigen's own guard).
 #include "support/allocation_counter.hpp"
@@ -71,6 +71,7 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.setpoint_weight.setConstant(variant == 4 ? 0.5f : 1.0f);
       settings.derivative_setpoint_weight.setConstant(variant == 4 ? 0.0f : 1.0f);
       settings.derivative_filter_time = variant == 4 ? 0.5f : 0.0f;
+      settings.angle_wraparound(0) = variant == 4;
       settings.max_iterations = 10;
       settings.budget_us = 2000.0;
       using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;

@@ -298,6 +298,32 @@ TEST(PidBlockGradient, SetpointWeightsFeedforwardAndDerivativeFilterMatchCentral
   }
 }
 
+// Angle wrap-around in the rollout: the wrapped errors (e, the integral's quadrature, the
+// differences) have derivative 1 away from the wrap, so the adjoint is the plain one. A state
+// at -3 rad towards a reference at +3 rad: 0.28 rad the short way, and no wrap is crossed over
+// the horizon.
+TEST(PidBlockGradient, AngleWrapAroundMatchesCentralDifferences) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  for (auto quadrature : {pinnpid::Quadrature::kTrapezoid, pinnpid::Quadrature::kSimpson}) {
+    auto settings = pinnpid_test::manipulator_settings(model);
+    settings.deterministic = true;
+    settings.quadrature = quadrature;
+    settings.angle_wraparound << true, true, false, false;
+    const Eigen::Vector4d x(-3.0, 0.1, 0.0, 0.0), reference(3.0, 0.0, 0.0, 0.0);
+    settings.reference_init = reference;  // no derivative kick from x_ref_init in e_deri_0
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> controller(model.net, settings);
+    std::mt19937 rng(3);
+    const std::vector<double> parameters = random_parameters(controller, rng, 0.02, {2.0, 2.0, 0.3, 0.3, 0.2, 0.2});
+    double scale = 0.0;
+    const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
+    std::printf("[ quadrature %d ] wrapped: relative gradient error %.2e (max |dC/dF| %.3g)\n",
+                static_cast<int>(quadrature), error, scale);
+    EXPECT_LE(error, 1e-6);
+    controller.cost(x, reference, parameters.data());
+    EXPECT_LT(controller.predicted_input(0)(0), 0.0);  // towards -pi: the short way
+  }
+}
+
 // The barrier term itself: -(1/rho) log g enters the gradient with the right sign and scale.
 TEST(BarrierGradient, RhoScalesTheBarrierTerm) {
   static const auto model = pinnpid_test::load_msd<double>();

@@ -149,4 +149,24 @@ TEST(PidBlock, ManualModeAppliesTheOperatorsInputAndReturnsWithoutABump) {
   EXPECT_EQ(controller.step(x, reference).input(0), -1.0);
 }
 
+// Angle wrap-around on the manipulator's joint angles: a reference just below pi seen from a
+// state just above -pi is 0.1 rad the short way round, not 2 pi - 0.1.
+TEST(PidBlock, AngleWrapAroundTurnsTheShortWayRound) {
+  const auto model = pinnpid_test::load_manipulator<double>();
+  auto s = pinnpid_test::manipulator_settings(model);
+  s.deterministic = true;
+  s.innovation_limit = 0.0;
+  s.initial_gains.resize(6);
+  s.initial_gains << 1.0, 1.0, 0.0, 0.0, 0.0, 0.0;  // Kp only
+  const double pi = 3.14159265358979323846;
+  const Eigen::Vector4d x(-pi + 0.05, 0.0, 0.0, 0.0), reference(pi - 0.05, 0.0, 0.0, 0.0);
+  pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> plain(model.net, s);
+  s.angle_wraparound << true, true, false, false;
+  pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> wrapping(model.net, s);
+  plain.freeze_gains(true);
+  wrapping.freeze_gains(true);
+  EXPECT_EQ(plain.step(x, reference).input(0), 0.48);  // 2 pi - 0.1 the long way: saturated
+  EXPECT_NEAR(wrapping.step(x, reference).input(0), -0.1, 1e-12);
+}
+
 }  // namespace

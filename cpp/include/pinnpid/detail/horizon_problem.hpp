@@ -10,6 +10,9 @@
 //                 (quadrature, phi(0) = x_j)
 //   e_deri_{j+1} = a e_deri_j + (1 - a) [(e_{j+1} - e_j) / dT - (1 - c) (r_{j+1} - r_j) / dT]
 //                 (a = T_f / (T_f + dT) of the derivative filter; 0 without one)
+// With angle wrap-around, every error of a revolute coordinate (e_j, the quadrature's
+// r_j - phi, the difference e_{j+1} - e_j) is wrapped into [-pi, pi]; its derivative is 1 away
+// from the wrap, so the adjoint is unchanged.
 // Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j + du_j'S du_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T
 //          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
 // with du_j = u_j - u_{j-1} (u_{-1} the input applied in the last interval) and
@@ -97,6 +100,8 @@ class HorizonProblem {
     d_setpoint_off_ = State::Ones() - settings.derivative_setpoint_weight;
     setpoint_weighted_ = (p_setpoint_off_.array() != Scalar(0)).any() || (d_setpoint_off_.array() != Scalar(0)).any();
     feedforward_.setZero();
+    wrap_ = settings.angle_wraparound;
+    wrap_any_ = wrap_.any();
     filter_ = settings.derivative_signal == DerivativeSignal::kErrorDifference && settings.derivative_filter_time > Scalar(0)
                   ? settings.derivative_filter_time / (settings.derivative_filter_time + settings.dt)
                   : Scalar(0);
@@ -174,6 +179,15 @@ class HorizonProblem {
   // F_c of Theta, gains() entries (zero after configure()).
   Scalar* gain_centre() noexcept { return gain_centre_.data(); }
 
+  // x with the revolute coordinates' entries wrapped into [-pi, pi] (an error or a difference).
+  State wrapped(State x) const noexcept {
+    if (!wrap_any_) return x;
+    for (int i = 0; i < N; ++i) {
+      if (wrap_(i)) x(i) = std::remainder(x(i), Scalar(2 * 3.14159265358979323846));
+    }
+    return x;
+  }
+
   // PID output v = F E + u_ff for the gains `gains` (one gain vector) and the error vector E.
   void pid_output(const Scalar* gains, const ErrorVector& error, InputVector& v) const noexcept {
     v = feedforward_;
@@ -182,7 +196,9 @@ class HorizonProblem {
 
   ErrorVector initial_error_vector() const noexcept {
     ErrorVector error;
-    error << reference_.col(0) - x_[0], ei_[0], ed_[0];
+    error.template head<N>() = wrapped(reference_.col(0) - x_[0]);
+    error.template segment<N>(N) = ei_[0];
+    error.template tail<N>() = ed_[0];
     if (setpoint_weighted_) error.template head<N>() -= p_setpoint_off_.cwiseProduct(reference_.col(0));
     return error;
   }
@@ -225,7 +241,7 @@ class HorizonProblem {
     for (int j = 0; j < horizon_; ++j) {
       const std::size_t s = static_cast<std::size_t>(j);
       const Scalar* gains = gains_of(values, j);
-      e_[s] = reference_.col(j) - x_[s];
+      e_[s] = wrapped(reference_.col(j) - x_[s]);
       error_[s] << e_[s], ei_[s], ed_[s];
       if (setpoint_weighted_) error_[s].template head<N>() -= p_setpoint_off_.cwiseProduct(reference_.col(j));
       pid_output(gains, error_[s], v_[s]);
@@ -242,14 +258,22 @@ class HorizonProblem {
       evaluate_model(z, y, with_gradient, jacobian_end_[s], trace_end_[s]);
       x_[s + 1] = y + bias_;
       State quadrature_sum = w_start_ * x_[s] + w_end_ * x_[s + 1];
+      State midpoint = State::Zero();
       if (simpson) {
         z(0) = half * dt_;
         evaluate_model(z, y, with_gradient, jacobian_mid_[s], trace_mid_[s]);
-        quadrature_sum += w_mid_ * (y + half * bias_);
+        midpoint = y + half * bias_;
+        quadrature_sum += w_mid_ * midpoint;
       }
-      ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
-      e_[s + 1] = reference_.col(j + 1) - x_[s + 1];
-      ed_[s + 1] = (e_[s + 1] - e_[s]) / dt_;
+      if (wrap_any_) {
+        // sum_q w_q wrap(r_j - phi_q): the same as dT r_j - sum_q w_q phi_q where nothing wraps.
+        ei_[s + 1] = ei_[s] + w_start_ * e_[s] + w_end_ * wrapped(reference_.col(j) - x_[s + 1]);
+        if (simpson) ei_[s + 1] += w_mid_ * wrapped(reference_.col(j) - midpoint);
+      } else {
+        ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
+      }
+      e_[s + 1] = wrapped(reference_.col(j + 1) - x_[s + 1]);
+      ed_[s + 1] = wrapped(e_[s + 1] - e_[s]) / dt_;
       if (setpoint_weighted_) ed_[s + 1] -= d_setpoint_off_.cwiseProduct(reference_.col(j + 1) - reference_.col(j)) / dt_;
       if (filter_ != Scalar(0)) ed_[s + 1] = filter_ * ed_[s] + (Scalar(1) - filter_) * ed_[s + 1];
       cost += half * dt_ * (e_[s].dot(q_.cwiseProduct(e_[s])) + u_[s].dot(r_.cwiseProduct(u_[s])));
@@ -405,6 +429,8 @@ class HorizonProblem {
   State d_setpoint_off_ = State::Zero();  // 1 - c
   bool setpoint_weighted_ = false;
   Scalar filter_ = Scalar(0);  // a of the derivative filter
+  Eigen::Matrix<bool, N, 1> wrap_ = Eigen::Matrix<bool, N, 1>::Constant(false);  // revolute coordinates
+  bool wrap_any_ = false;
   std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
