@@ -12,10 +12,12 @@ manipulator-servo and msd-servo without the sweep.
 
 Controllers (labels):
     fixed              the paper's fixed-gain PID (the same PID law, gains never adapted)
+    tuned              the same PID law with the grid-tuned gains (tools/tune_fixed_pid.py)
     adaptive-held-mu1  AdaptivePid as the paper states it: one gain vector over the horizon, mu = 1
     adaptive-mu1       AdaptivePid, per-step gains, the paper's mu = 1
     adaptive-held      AdaptivePid, one gain vector over the horizon, mu = 0.01
     adaptive           AdaptivePid with this project's defaults: per-step gains, mu = 0.01
+    adaptive-offset-free  AdaptivePid with --preset offset-free (README, "Control quality")
     pinn-mpc           problem (P3) on the PINN, Ipopt (NKFB22's method)
     nominal-mpc        problem (P3) on the plant's own equations, Ipopt (the model-based bound)
     adaptive-estimator (msd-servo, msd-servo-stable) AdaptivePid on its state estimator's
@@ -35,10 +37,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CONTROLLERS: dict[str, list[str]] = {
     "fixed": ["--controller", "fixed"],
+    "tuned": ["--controller", "tuned"],
     "adaptive-held-mu1": ["--controller", "adaptive", "--gain-schedule", "held", "--mu", "1"],
     "adaptive-mu1": ["--controller", "adaptive", "--mu", "1"],
     "adaptive-held": ["--controller", "adaptive", "--gain-schedule", "held"],
     "adaptive": ["--controller", "adaptive"],
+    "adaptive-offset-free": ["--controller", "adaptive", "--preset", "offset-free"],
     "pinn-mpc": ["--controller", "pinn-mpc"],
     "nominal-mpc": ["--controller", "nominal-mpc"],
 }
@@ -50,7 +54,8 @@ EXTRA_CONTROLLERS: dict[str, dict[str, list[str]]] = {
     "msd-servo": {"adaptive-estimator": ESTIMATOR},
     "msd-servo-stable": {"adaptive-estimator": ESTIMATOR},
 }
-PLOTTED = ["fixed", "adaptive-mu1", "adaptive", "pinn-mpc", "nominal-mpc", "adaptive-estimator"]
+PLOTTED = ["fixed", "tuned", "adaptive-mu1", "adaptive", "adaptive-offset-free", "pinn-mpc", "nominal-mpc",
+           "adaptive-estimator"]
 SCENARIOS = [
     "manipulator-regulation",
     "manipulator-servo",
@@ -87,8 +92,9 @@ def summary_rows(scenario: str, results: dict[str, dict]) -> list[str]:
     lines = [
         f"\n### {scenario}\n",
         "| controller | IAE | settling time per step [s] | overshoot (max) | steady-state error (last step) "
-        "| max error from 5 s after each step | compute median / p99 [ms] | statuses |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| max error from 5 s after each step | late error per step | input total variation "
+        "| compute median / p99 [ms] | statuses |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for label, m in results.items():
         coords = m["coordinates"]
@@ -97,12 +103,15 @@ def summary_rows(scenario: str, results: dict[str, dict]) -> list[str]:
         overshoot = " / ".join(fmt(max((o for o in c["overshoot"] if o is not None), default=None)) for c in coords)
         sse = " / ".join(fmt(c["steady_state_error"][-1], 2) for c in coords)
         after5 = " / ".join("[" + ", ".join(fmt(e, 2) for e in c["max_error_after_5s"]) + "]" for c in coords)
+        late = " / ".join("[" + ", ".join(fmt(e, 2) for e in c["late_error"]) + "]" for c in coords)
+        variation = " / ".join(fmt(v) for v in m["input_total_variation"])
         compute = f"{fmt(m['compute_us']['median'] / 1e3)} / {fmt(m['compute_us']['p99'] / 1e3)}"
         shares = ", ".join(f"{k} {v:.0%}" for k, v in sorted(m["status_share"].items(), key=lambda kv: -kv[1]))
         extra = ""
         if "min_stability_margin" in m:
             extra = f"; margin min {fmt(m['min_stability_margin'])}, mean crossover {fmt(m['mean_crossover_rad_s'])} rad/s"
-        lines.append(f"| {label} | {iae} | {settling} | {overshoot} | {sse} | {after5} | {compute} | {shares}{extra} |")
+        lines.append(f"| {label} | {iae} | {settling} | {overshoot} | {sse} | {after5} | {late} | {variation} "
+                     f"| {compute} | {shares}{extra} |")
     return lines
 
 

@@ -39,8 +39,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .trainer import Trainer
 
     trainer = Trainer(cfg, resume=args.resume)
-    trainer.run(progress_bar=not args.no_progress and sys.stderr.isatty())
-    if trainer.rank == 0:
-        report = export_model(trainer)
-        print(f"wrote {cfg.out} and {report}")
+    try:
+        trainer.run(progress_bar=not args.no_progress and sys.stderr.isatty())
+        if trainer.rank == 0:
+            report = export_model(trainer)
+            print(f"wrote {cfg.out} and {report}")
+    finally:
+        trainer.close()
     return 0

@@ -66,6 +66,14 @@ class Progress:
 
 
 class Trainer:
+    def close(self) -> None:
+        """Ends a distributed run's process group. A rank that exits with the group still up
+        leaves gloo's threads to static destruction, which can abort the process ("terminate
+        called without an active exception": seen once in ten two-rank test runs on a loaded
+        machine)."""
+        if self.distributed and dist.is_initialized():
+            dist.destroy_process_group()
+
     def __init__(self, cfg: TrainConfig, resume: bool = False) -> None:
         self.cfg = cfg
         self.distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
