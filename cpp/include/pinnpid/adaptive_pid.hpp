@@ -291,7 +291,8 @@ class AdaptivePid {
   // The horizon cost at `parameters` (parameter_count() entries) for the measured state and
   // reference as step() would see them now, without changing the controller; also its
   // gradient when `gradient` is not null. The barrier uses rho. For tests and analysis. The
-  // state estimator is not applied: `measured` is taken as the state.
+  // state estimator is not applied: `measured` is taken as the state (the model bias it has
+  // learnt so far stays in the rollout).
   template <typename Derived>
   Scalar cost(const State& measured, const Eigen::MatrixBase<Derived>& reference, const Scalar* parameters,
               Scalar* gradient = nullptr, double rho = 1.0) noexcept {
