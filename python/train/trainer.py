@@ -66,14 +66,6 @@ class Progress:
 
 
 class Trainer:
-    def close(self) -> None:
-        """Ends a distributed run's process group. A rank that exits with the group still up
-        leaves gloo's threads to static destruction, which can abort the process ("terminate
-        called without an active exception": seen once in ten two-rank test runs on a loaded
-        machine)."""
-        if self.distributed and dist.is_initialized():
-            dist.destroy_process_group()
-
     def __init__(self, cfg: TrainConfig, resume: bool = False) -> None:
         self.cfg = cfg
         self.distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
@@ -135,6 +127,14 @@ class Trainer:
         self.data_weight = torch.as_tensor(dw, dtype=self.dtype, device=self.device)
 
     # --- data ------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Ends a distributed run's process group. A rank that exits with the group still up
+        leaves gloo's threads to static destruction, which can abort the process ("terminate
+        called without an active exception": seen once in ten two-rank test runs on a loaded
+        machine)."""
+        if self.distributed and dist.is_initialized():
+            dist.destroy_process_group()
+
     def _draw(self, generation: int):
         seed = self.cfg.seed * 1000 + generation
         z, x = data_mod.make_data_set(self.plant, self.box, self.cfg.n_data, seed)
