@@ -27,6 +27,7 @@ import json
 import math
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 try:
@@ -58,6 +59,7 @@ CASES = [
 # The adaptive controller's settings under test (run_scenario keys); empty: the defaults.
 ADAPTIVE: dict[str, Any] = {}
 
+ROOT = Path(__file__).resolve().parent.parent
 TV_FACTOR = 1.5
 MPC_SETTLING_FACTOR = 1.2
 FLOOR_FRACTION = 1e-5  # of the state box's width, per coordinate (see the module docstring)
@@ -178,8 +180,6 @@ def main() -> int:
             json.dump([{"case": r.case.label, "bars": [b.__dict__ for b in r.bars]} for r in results], f, indent=1)
     return 1 if args.check and failed else 0
 
-
-ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 
 if __name__ == "__main__":
     sys.exit(main())

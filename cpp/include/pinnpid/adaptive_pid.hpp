@@ -254,8 +254,7 @@ class AdaptivePid {
     if (error_ || gains.size() != p || !gains.allFinite()) return false;
     GainVector clipped = gains;
     for (int a = 0; a < p; ++a) {
-      clipped(a) = clipped(a) < settings_.gain_lower(a) ? settings_.gain_lower(a) : clipped(a);
-      clipped(a) = clipped(a) > settings_.gain_upper(a) ? settings_.gain_upper(a) : clipped(a);
+      clipped(a) = detail::safe_clip(gains(a), settings_.gain_lower(a), settings_.gain_upper(a), gains(a));
     }
     if (!problem_.feasible(clipped.data())) return false;
     last_good_gains_ = clipped;

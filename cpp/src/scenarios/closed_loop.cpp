@@ -92,7 +92,8 @@ class AdaptiveLoop : public LoopController {
     s.gain_lower = sc.gain_lower;
     s.gain_upper = sc.gain_upper;
     // --gain-centre fixed (tuned): start from, and regularise towards, the fixed (tuned) PID's gains.
-    const bool tuned = options.controller == "tuned" || (options.controller == "adaptive" && options.gain_centre == "tuned");
+    const bool centred = options.gain_centre == "fixed" || options.gain_centre == "tuned";
+    const bool tuned = options.controller == "tuned" || (!fixed && options.gain_centre == "tuned");
     const Eigen::VectorXd& fixed_gains = tuned ? sc.tuned_gains : (options.gains.size() ? options.gains : sc.fixed_gains);
     if (fixed_gains.size() != sc.fixed_gains.size()) {
       throw std::invalid_argument(tuned
@@ -100,7 +101,7 @@ class AdaptiveLoop : public LoopController {
                                       : "--gains needs " + std::to_string(sc.fixed_gains.size()) + " values (" +
                                             std::to_string(fixed_gains.size()) + " given)");
     }
-    if (fixed || options.gain_centre == "fixed" || options.gain_centre == "tuned") s.initial_gains = fixed_gains;
+    if (fixed || centred) s.initial_gains = fixed_gains;
     s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
     s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
     if (options.budget_us > 0.0) s.budget_us = options.budget_us;
