@@ -9,7 +9,7 @@ the whole pytest suite under it, so that one machine exercises what several CPUs
 all but the two-rank DDP run (DDP_TEST), which the plain `pytest` entry runs once: both ranks use
 the same kernels, so the choice cannot make their weights differ, and in CI its ranks aborted at
 random ("terminate called without an active exception" in rank 1, 2 of ~20 runs, both while
-the nested builds loaded the machine; not reproduced in 10 runs under stress-ng).
+the nested builds loaded the machine; not reproduced in 10 runs, 4 of them under stress-ng).
 
     run_under_kernel_choice.py ATEN_CAPABILITY MKL_BRANCH
 
