@@ -14,6 +14,9 @@
 // no I/O, bounded time (at most max_iterations iterations of fixed cost, and the time budget).
 // Everything is sized at construction by the template parameters:
 //   Model       a model with the interface of Mlp (Scalar, kInputSize = 1 + n + m,
+//               kOutputSize = n; or CapacityMlp's runtime sizes within a capacity, with
+//               which kStateSize and kInputSize are Eigen::Dynamic and state_size(),
+//               input_size() the sizes,
 //               kOutputSize = n, Input, Output, Jacobian, Workspace, forward(z, y, ws),
 //               forward_and_jacobian(z, y, J, ws)), input z = [t, x, u].
 //   MaxHorizon  the largest horizon the controller can be configured with.
@@ -26,6 +29,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <initializer_list>
 #include <limits>
 
 #include <Eigen/Core>
@@ -51,28 +55,40 @@ class AdaptivePid {
 
  public:
   using Scalar = typename Model::Scalar;
+  // Eigen::Dynamic for a runtime-sized model: then state_size() and input_size() are the sizes
+  // and kMaxStateSize, kMaxInputSize their capacity.
   static constexpr int kStateSize = Problem::N;
   static constexpr int kInputSize = Problem::M;
+  static constexpr int kMaxStateSize = Problem::kMaxN;
+  static constexpr int kMaxInputSize = Problem::kMaxM;
   static constexpr int kMaxHorizon = MaxHorizon;
   static constexpr int kMaxGains = Problem::kMaxGains;
   static constexpr int kMaxParameters = Problem::kMaxParameters;
 
-  using Settings = AdaptivePidSettings<Scalar, kStateSize, kInputSize>;
-  using State = Eigen::Matrix<Scalar, kStateSize, 1>;
-  using InputVector = Eigen::Matrix<Scalar, kInputSize, 1>;
+  using Settings = typename Problem::Settings;
+  using State = typename Problem::State;
+  using InputVector = typename Problem::InputVector;
   using GainVector = typename Settings::GainVector;
   using ParameterVector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxParameters, 1>;
-  using StateTrajectory = Eigen::Matrix<Scalar, kStateSize, MaxHorizon + 1>;
-  using InputTrajectory = Eigen::Matrix<Scalar, kInputSize, MaxHorizon>;
+  using StateTrajectory = detail::CapacityMatrix<Scalar, kStateSize, MaxHorizon + 1, kMaxStateSize, MaxHorizon + 1>;
+  using InputTrajectory = detail::CapacityMatrix<Scalar, kInputSize, MaxHorizon, kMaxInputSize, MaxHorizon>;
 
   struct StepResult {
-    InputVector input = InputVector::Zero();  // apply for one interval: finite, inside input_box
+    StepResult() : StepResult(kStateSize == Eigen::Dynamic ? 0 : kStateSize, kInputSize == Eigen::Dynamic ? 0 : kInputSize) {}
+    StepResult(int n, int m) : state_size_(n), input_size_(m) {}
+
+   private:
+    int state_size_;  // first: the members below are sized by them
+    int input_size_;
+
+   public:
+    InputVector input = InputVector::Zero(input_size_);  // apply for one interval: finite, inside input_box
     GainVector gains;                          // the gains of this step (F order, see GainStructure)
     // Prediction at the returned gains: columns 0..horizon of the states (column 0 the
     // measured state), 0..horizon-1 of the inputs (optimiser saturation). Only the first
     // `horizon` columns are meaningful.
-    StateTrajectory predicted_states = StateTrajectory::Zero();
-    InputTrajectory predicted_inputs = InputTrajectory::Zero();
+    StateTrajectory predicted_states = StateTrajectory::Zero(state_size_, MaxHorizon + 1);
+    InputTrajectory predicted_inputs = InputTrajectory::Zero(input_size_, MaxHorizon);
     int horizon = 0;
     Scalar cost = std::numeric_limits<Scalar>::quiet_NaN();  // (P6) at the returned gains; NaN if skipped
     int iterations = 0;      // Adam iterations taken
@@ -82,9 +98,9 @@ class AdaptivePid {
     std::uint32_t faults = 0;  // status_bit() of every condition that applied
     // The output disturbance d of the state estimator after this step (zero without it); the
     // estimated state is predicted_states.col(0).
-    State disturbance = State::Zero();
+    State disturbance = State::Zero(state_size_);
     // The estimator's model bias w after this step (zero without it).
-    State model_bias = State::Zero();
+    State model_bias = State::Zero(state_size_);
 
     bool has(StepStatus s) const noexcept { return (faults & status_bit(s)) != 0; }
   };
@@ -96,9 +112,12 @@ class AdaptivePid {
   // kInvalidSettings with the initial input.
   AdaptivePid(const Model& model, const Settings& settings, const Constraint& constraint = Constraint())
       : model_(&model), settings_(settings) {
-    error_ = check(settings_);
+    problem_.set_model(model);
+    error_ = check(settings_, problem_.n(), problem_.m());
+    // Vectors of other sizes cannot be used even for the inert controller's initial input.
+    if (error_ && !sized(settings_, problem_.n(), problem_.m())) settings_ = Settings(problem_.n(), problem_.m());
     if (!error_) {
-      problem_.configure(*model_, settings_, constraint);
+      problem_.configure(settings_, constraint);
       if (settings_.gain_regularization == GainRegularization::kTowardsInitialGains) {
         for (int a = 0; a < gain_count(); ++a) problem_.gain_centre()[a] = initial_gain(a);
       }
@@ -115,6 +134,9 @@ class AdaptivePid {
   // nullptr when the settings are consistent, otherwise what is wrong.
   const char* settings_error() const noexcept { return error_; }
   const Settings& settings() const noexcept { return settings_; }
+  // n and m (kStateSize and kInputSize for a fixed-size model).
+  int state_size() const noexcept { return problem_.n(); }
+  int input_size() const noexcept { return problem_.m(); }
   int gain_count() const noexcept { return Problem::gain_count(settings_); }
   // Optimisation variables: gain_count(), times the horizon for GainSchedule::kPerStep.
   int parameter_count() const noexcept { return problem_.parameters(); }
@@ -126,13 +148,11 @@ class AdaptivePid {
     has_previous_ = false;
     has_reference_ = false;
     gap_ = 1;
-    x_previous_.setZero();
-    r_previous_.setZero();
-    disturbance_.setZero();
-    problem_.model_bias().setZero();
-    integral_.setZero();
-    derivative_.setZero();
-    last_reference_.setZero();
+    const int n = state_size();
+    for (State* x : {&x_previous_, &r_previous_, &disturbance_, &integral_, &derivative_, &last_reference_}) x->setZero(n);
+    prediction_.setZero(n);
+    problem_.model_bias().setZero(n);
+    manual_input_.setZero(input_size());
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
     output_previous_ = input_previous_;
     const int p = error_ ? 0 : gain_count();
@@ -146,7 +166,7 @@ class AdaptivePid {
     moment1_.setZero(n_parameters);
     moment2_.setZero(n_parameters);
     adam_step_ = 0;
-    result_ = StepResult();
+    result_ = StepResult(n, input_size());
     result_.gains = last_good_gains_;
   }
 
@@ -187,7 +207,7 @@ class AdaptivePid {
     out.termination = Termination::kSkipped;
     out.horizon = problem_.horizon();
 
-    if (error_ || reference.rows() != kStateSize || reference.cols() < 1) {
+    if (error_ || measured.size() != state_size() || reference.rows() != state_size() || reference.cols() < 1) {
       out.faults |= status_bit(StepStatus::kInvalidSettings);
       out.input = settings_.input_box.clamp(settings_.initial_input);
       return finish(out, start_ns, timed);
@@ -267,19 +287,20 @@ class AdaptivePid {
   // in the applied law until changed (reset() keeps it). Returns false, changing nothing, for a
   // non-finite entry.
   bool set_feedforward(const InputVector& feedforward) noexcept {
-    if (!feedforward.allFinite()) return false;
+    if (feedforward.size() != input_size() || !feedforward.allFinite()) return false;
     problem_.feedforward() = feedforward;
     return true;
   }
 
   // Manual mode: from the next step on, step() applies `input` (clamped to the input box; a
-  // non-finite entry holds the last input) with status kManual, and the controller state keeps
+  // non-finite entry holds the last input; one of the wrong size is ignored) with status kManual, and the controller state keeps
   // tracking the measurement. For kPerCoordinate gains the error integral of each coordinate
   // with Ki != 0 is back-calculated every manual step so that the PID law with the held gains
   // gives the manual input: switching back (set_automatic()) starts from it without a bump.
   void set_manual(const InputVector& input) noexcept {
     manual_ = true;
-    for (int i = 0; i < kInputSize; ++i) {
+    if (input.size() != input_size()) return;
+    for (int i = 0; i < input_size(); ++i) {
       manual_input_(i) = std::isfinite(static_cast<double>(input(i))) ? input(i) : input_previous_(i);
     }
     manual_input_ = settings_.input_box.clamp(manual_input_);
@@ -295,7 +316,9 @@ class AdaptivePid {
   template <typename Derived>
   Scalar cost(const State& measured, const Eigen::MatrixBase<Derived>& reference, const Scalar* parameters,
               Scalar* gradient = nullptr, double rho = 1.0) noexcept {
-    if (error_) return std::numeric_limits<Scalar>::quiet_NaN();
+    if (error_ || measured.size() != state_size() || reference.rows() != state_size() || reference.cols() < 1) {
+      return std::numeric_limits<Scalar>::quiet_NaN();
+    }
     load_reference(measured, reference);
     prepare_initial_conditions(measured);
     return problem_.evaluate(parameters, Scalar(1.0 / rho), gradient);
@@ -310,15 +333,19 @@ class AdaptivePid {
   const InputVector& predicted_input(int j) const noexcept { return problem_.predicted_input(j); }
 
  private:
-  static const char* check(const Settings& s) noexcept {
+  // The settings' problems, for a model of n states and m inputs.
+  static const char* check(const Settings& s, int n, int m) noexcept {
+    if (!sized(s, n, m)) {
+      return "the settings' vectors must have the model's sizes (n entries for a state vector, m for an input vector)";
+    }
     const int p = Problem::gain_count(s);
     if (s.horizon < 1 || s.horizon > MaxHorizon) return "horizon must be in 1..MaxHorizon";
     if (!(s.dt > Scalar(0)) || !std::isfinite(static_cast<double>(s.dt))) return "dt must be positive and finite";
-    if (s.gain_structure == GainStructure::kPerCoordinate && kInputSize > kStateSize) {
+    if (s.gain_structure == GainStructure::kPerCoordinate && m > n) {
       return "kPerCoordinate needs at most as many inputs as states";
     }
     if (s.gain_structure == GainStructure::kPerCoordinate && s.derivative_signal == DerivativeSignal::kVelocityError &&
-        kStateSize != 2 * kInputSize) {
+        n != 2 * m) {
       return "kVelocityError needs a state [positions; velocities] with n == 2 m";
     }
     if (s.gain_lower.size() != p || s.gain_upper.size() != p) {
@@ -389,6 +416,20 @@ class AdaptivePid {
     return nullptr;
   }
 
+  // Whether every vector of `s` has the size of its kind (a runtime-sized settings object can be
+  // given vectors of other sizes).
+  static bool sized(const Settings& s, int n, int m) noexcept {
+    for (const auto* x : {&s.state_weight, &s.terminal_weight, &s.reference_init, &s.setpoint_weight,
+                          &s.derivative_setpoint_weight, &s.state_domain.lower, &s.state_domain.upper,
+                          &s.estimator.state_gain, &s.estimator.disturbance_gain, &s.estimator.model_bias_gain}) {
+      if (x->size() != n) return false;
+    }
+    for (const auto* u : {&s.input_weight, &s.input_rate_weight, &s.input_box.lower, &s.input_box.upper, &s.initial_input}) {
+      if (u->size() != m) return false;
+    }
+    return s.angle_wraparound.size() == n;
+  }
+
   // Copies the reference window into the problem, replacing non-finite entries (StepStatus::
   // kNonFiniteReference). Returns false if it replaced any.
   template <typename Derived>
@@ -398,7 +439,7 @@ class AdaptivePid {
     bool clean = true;
     for (int j = 0; j <= problem_.horizon(); ++j) {
       const int source = j < available ? j : available - 1;
-      for (int i = 0; i < kStateSize; ++i) {
+      for (int i = 0; i < state_size(); ++i) {
         Scalar value = static_cast<Scalar>(reference(i, source));
         if (!std::isfinite(static_cast<double>(value))) {
           clean = false;
@@ -423,13 +464,13 @@ class AdaptivePid {
     if (!has_previous_) {
       // e_deri_0 = (x_ref_0 - x_ref_init) / dT - d/dt phi(0, x_0, u_init), with u_init the
       // input held before the first step (the true first input is not known yet).
-      typename Model::Input z;
-      typename Model::Output y;
+      typename Model::Input z(1 + state_size() + input_size());
+      typename Model::Output y(state_size());
       z(0) = Scalar(0);
-      z.template segment<kStateSize>(1) = measured;
-      z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
+      z.template segment<kStateSize>(1, state_size()) = measured;
+      z.template segment<kInputSize>(1 + state_size(), input_size()) = input_previous_;
       model_->forward_and_jacobian(z, y, jacobian_, workspace_);
-      problem_.initial_integral().setZero();
+      problem_.initial_integral().setZero(state_size());
       const State step = columns.col(0) - settings_.reference_init;
       problem_.initial_derivative() =
           (step - problem_.derivative_setpoint_offset().cwiseProduct(step)) / dt - jacobian_.col(0);
@@ -442,7 +483,7 @@ class AdaptivePid {
     const State error_before = problem_.wrapped(r_previous_ - x_previous_);
     const State increment = Scalar(0.5) * span * (error_before + problem_.wrapped(r_previous_ - measured));
     State integral = integral_;
-    for (int l = 0; l < kStateSize; ++l) {
+    for (int l = 0; l < state_size(); ++l) {
       if (!(settings_.anti_windup && winds_up(l, increment(l)))) integral(l) += increment(l);
       integral(l) = detail::safe_clip(integral(l), -settings_.integral_limit, settings_.integral_limit, Scalar(0));
     }
@@ -463,7 +504,7 @@ class AdaptivePid {
   bool winds_up(int l, Scalar increment) const noexcept {
     const int p = gain_count();
     for (int a = 0; a < p; ++a) {
-      if (problem_.col(a) != kStateSize + l) continue;
+      if (problem_.col(a) != state_size() + l) continue;
       const int i = problem_.row(a);
       const Scalar push = last_good_gains_(a) * increment;
       if (output_previous_(i) > settings_.input_box.upper(i) && push > Scalar(0)) return true;
@@ -479,10 +520,10 @@ class AdaptivePid {
   bool predict() noexcept {
     if (!has_previous_ || gap_ != 1) return false;
     if (!(settings_.innovation_limit > Scalar(0)) && !settings_.estimator.enabled) return false;
-    typename Model::Input z;
+    typename Model::Input z(1 + state_size() + input_size());
     z(0) = settings_.dt;
-    z.template segment<kStateSize>(1) = x_previous_;
-    z.template segment<kInputSize>(1 + kStateSize) = input_previous_;
+    z.template segment<kStateSize>(1, state_size()) = x_previous_;
+    z.template segment<kInputSize>(1 + state_size(), input_size()) = input_previous_;
     model_->forward(z, prediction_, workspace_);
     prediction_ += problem_.model_bias();
     return true;
@@ -491,7 +532,7 @@ class AdaptivePid {
   // Whether `measured` agrees with prediction_ (plus the estimated output disturbance).
   bool consistent(const State& measured) const noexcept {
     if (!(settings_.innovation_limit > Scalar(0))) return true;
-    for (int i = 0; i < kStateSize; ++i) {
+    for (int i = 0; i < state_size(); ++i) {
       const Scalar width = settings_.state_domain.upper(i) - settings_.state_domain.lower(i);
       if (!std::isfinite(static_cast<double>(width))) continue;
       const Scalar innovation = measured(i) - prediction_(i) - disturbance_(i);
@@ -519,8 +560,8 @@ class AdaptivePid {
     if (!state.allFinite() || !disturbance_.allFinite() || !problem_.model_bias().allFinite()) {
       // A model that overflowed: restart the observer at the measurement.
       state = measured;
-      disturbance_.setZero();
-      problem_.model_bias().setZero();
+      disturbance_.setZero(state_size());
+      problem_.model_bias().setZero(state_size());
     }
     auto& columns = problem_.reference();
     for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_;
@@ -529,7 +570,7 @@ class AdaptivePid {
 
   bool in_domain(const State& x) const noexcept {
     const State margin = settings_.domain_margin * (settings_.state_domain.upper - settings_.state_domain.lower);
-    for (int i = 0; i < kStateSize; ++i) {
+    for (int i = 0; i < state_size(); ++i) {
       // An infinite box (no domain) has an infinite or NaN margin: treat as unbounded.
       const Scalar lo = settings_.state_domain.lower(i), hi = settings_.state_domain.upper(i);
       if (!std::isfinite(static_cast<double>(lo)) || !std::isfinite(static_cast<double>(hi))) continue;
@@ -720,8 +761,8 @@ class AdaptivePid {
     if (settings_.gain_structure != GainStructure::kPerCoordinate) return;
     InputVector output;
     problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
-    for (int i = 0; i < kInputSize; ++i) {
-      const Scalar ki = last_good_gains_(kInputSize + i);
+    for (int i = 0; i < input_size(); ++i) {
+      const Scalar ki = last_good_gains_(input_size() + i);
       if (!(std::fabs(ki) > Scalar(0))) continue;
       Scalar& integral = problem_.initial_integral()(i);
       integral = detail::safe_clip(integral + (manual_input_(i) - output(i)) / ki, -settings_.integral_limit,
@@ -742,7 +783,7 @@ class AdaptivePid {
   void apply(StepResult& out, const InputVector& output) noexcept {
     const auto& box = settings_.input_box;
     const InputVector fallback = input_previous_;
-    for (int i = 0; i < kInputSize; ++i) out.input(i) = detail::safe_clip(output(i), box.lower(i), box.upper(i), fallback(i));
+    for (int i = 0; i < input_size(); ++i) out.input(i) = detail::safe_clip(output(i), box.lower(i), box.upper(i), fallback(i));
     out.gains = last_good_gains_;
     x_previous_ = problem_.initial_state();
     r_previous_ = problem_.reference().col(0);
@@ -751,13 +792,13 @@ class AdaptivePid {
     integral_ = problem_.initial_integral();
     derivative_ = problem_.initial_derivative();
     input_previous_ = out.input;
-    for (int i = 0; i < kInputSize; ++i) output_previous_(i) = std::isfinite(static_cast<double>(output(i))) ? output(i) : out.input(i);
+    for (int i = 0; i < input_size(); ++i) output_previous_(i) = std::isfinite(static_cast<double>(output(i))) ? output(i) : out.input(i);
     has_previous_ = true;
     gap_ = 1;
   }
 
   void hold_prediction(StepResult& out) const noexcept {
-    const State held = has_previous_ ? x_previous_ : State::Zero();
+    const State held = has_previous_ ? x_previous_ : State::Zero(state_size());
     for (int j = 0; j <= MaxHorizon; ++j) out.predicted_states.col(j) = held;
     out.predicted_inputs.setZero();
     for (int j = 0; j < MaxHorizon; ++j) out.predicted_inputs.col(j) = input_previous_;
@@ -803,21 +844,21 @@ class AdaptivePid {
   // Controller state.
   bool frozen_ = false;
   bool manual_ = false;
-  InputVector manual_input_ = InputVector::Zero();
+  InputVector manual_input_;
   bool has_previous_ = false;
   bool has_reference_ = false;
   int gap_ = 1;
-  State x_previous_ = State::Zero();
-  State r_previous_ = State::Zero();
-  State integral_ = State::Zero();
-  State derivative_ = State::Zero();  // e_deri of the last committed step (the derivative filter's state)
-  State last_reference_ = State::Zero();
+  State x_previous_;
+  State r_previous_;
+  State integral_;
+  State derivative_;  // e_deri of the last committed step (the derivative filter's state)
+  State last_reference_;
   // The model's prediction of this step's measurement, and the estimator's output
   // disturbance (StateEstimatorSettings).
-  typename Model::Output prediction_ = Model::Output::Zero();
-  State disturbance_ = State::Zero();
-  InputVector input_previous_ = InputVector::Zero();
-  InputVector output_previous_ = InputVector::Zero();
+  typename Model::Output prediction_;
+  State disturbance_;
+  InputVector input_previous_;
+  InputVector output_previous_;
   GainVector last_good_gains_;
 
   // Optimiser state.

@@ -126,58 +126,83 @@ struct BarrierSettings {
 // interval at the upright equilibrium, which left a late error of 1e-3 rad; README). state_gain
 // = 1 with both other gains 0 is the raw measurement. The first step, and the first after a
 // non-finite measurement, start from x_hat = y - d. Gains must lie in [0, 1].
-template <typename Scalar, int N>
+template <typename Scalar, int N, int MaxN = N>
 struct StateEstimatorSettings {
-  using StateVector = Eigen::Matrix<Scalar, N, 1>;
+  using StateVector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
+  // n states (N, or the runtime size where N is Eigen::Dynamic).
+  explicit StateEstimatorSettings(int n = N == Eigen::Dynamic ? 0 : N) : state_size_(n) {}
+
+ private:
+  int state_size_;  // first: the defaults below are sized by it
+
+ public:
   bool enabled = false;
-  StateVector state_gain = StateVector::Ones();
-  StateVector disturbance_gain = StateVector::Zero();
-  StateVector model_bias_gain = StateVector::Zero();
+  StateVector state_gain = StateVector::Ones(state_size_);
+  StateVector disturbance_gain = StateVector::Zero(state_size_);
+  StateVector model_bias_gain = StateVector::Zero(state_size_);
 };
 
-template <typename Scalar, int N, int M>
+// N states and M inputs; N = M = Eigen::Dynamic with capacities MaxN, MaxM for a runtime-sized
+// controller (CapacityMlp), whose settings are built with their sizes: every vector below is
+// then sized n or m, without heap.
+template <typename Scalar, int N, int M, int MaxN = N, int MaxM = M>
 struct AdaptivePidSettings {
   static constexpr int kStateSize = N;
   static constexpr int kInputSize = M;
-  static constexpr int kMaxGains = 3 * N * M;
-  using StateVector = Eigen::Matrix<Scalar, N, 1>;
-  using InputVector = Eigen::Matrix<Scalar, M, 1>;
+  static constexpr int kMaxGains = 3 * MaxN * MaxM;
+  using StateVector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
+  using InputVector = Eigen::Matrix<Scalar, M, 1, Eigen::ColMajor, MaxM, 1>;
+  using StateFlags = Eigen::Matrix<bool, N, 1, Eigen::ColMajor, MaxN, 1>;
   // Storage for up to kMaxGains entries, used as a runtime-sized vector: never on the heap.
   using GainVector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxGains, 1>;
+
+  AdaptivePidSettings() : AdaptivePidSettings(N == Eigen::Dynamic ? 0 : N, M == Eigen::Dynamic ? 0 : M) {}
+  // n states and m inputs (N and M where those are fixed).
+  AdaptivePidSettings(int n, int m) : state_size_(n), input_size_(m) {}
+
+  int state_size() const noexcept { return state_size_; }
+  int input_size() const noexcept { return input_size_; }
+
+ private:
+  // First: the defaults below are sized by them.
+  int state_size_;
+  int input_size_;
+
+ public:
 
   // ---- the problem (P6) ----------------------------------------------------------------------
   int horizon = 20;         // prediction steps T, at most the controller's MaxHorizon
   Scalar dt = Scalar(0.2);  // control interval dT [s]; must be the model's
-  StateVector state_weight = StateVector::Ones();      // diagonal of Q
-  InputVector input_weight = InputVector::Constant(Scalar(0.01));  // diagonal of R
-  StateVector terminal_weight = StateVector::Ones();   // diagonal of Q_T
+  StateVector state_weight = StateVector::Ones(state_size_);      // diagonal of Q
+  InputVector input_weight = InputVector::Constant(input_size_, Scalar(0.01));  // diagonal of R
+  StateVector terminal_weight = StateVector::Ones(state_size_);   // diagonal of Q_T
   Scalar regularization_weight = Scalar(1);           // mu
   GainRegularization gain_regularization = GainRegularization::kTowardsZero;  // F_c of Theta
   // Diagonal of S in the input-rate term (dT/2) sum_j (u_j - u_{j-1})' S (u_j - u_{j-1}),
   // u_{-1} the input applied in the last interval. 0: the paper's problem, no rate term.
-  InputVector input_rate_weight = InputVector::Zero();
+  InputVector input_rate_weight = InputVector::Zero(input_size_);
   // Weight w of w sum_{j>=1} ||F_j - F_{j-1}||^2 across the per-step gain schedule (kPerStep
   // only; the other schedules have one gain vector). 0: none.
   Scalar gain_smoothness_weight = Scalar(0);
-  StateVector reference_init = StateVector::Zero();    // x_ref_init of e_deri_0
+  StateVector reference_init = StateVector::Zero(state_size_);    // x_ref_init of e_deri_0
   // Setpoint weights of the PID law (ISA form), per state coordinate, in the rollout and the
   // applied law: the proportional term acts on b .* x_ref - x (and, with kVelocityError, the
   // derivative term on the velocity entries' b .* v_ref - v), the error-difference derivative
   // on the differences of c .* x_ref - x; the integral and the cost always on x_ref - x. b = c
   // = 1: the paper's law. c = 0 removes the derivative kick at a reference step, b < 1 the
   // proportional kick.
-  StateVector setpoint_weight = StateVector::Ones();             // b
+  StateVector setpoint_weight = StateVector::Ones(state_size_);             // b
   // Time constant T_f [s] of a first-order filter on the error-difference derivative, in the
   // rollout and the applied law: e_deri <- a e_deri + (1 - a) (raw difference), a = T_f / (T_f
   // + dT) (backward Euler). 0: unfiltered, the paper's. The velocity-error derivative is not
   // filtered.
-  StateVector derivative_setpoint_weight = StateVector::Ones();  // c
+  StateVector derivative_setpoint_weight = StateVector::Ones(state_size_);  // c
   Scalar derivative_filter_time = Scalar(0);                       // T_f
   // Revolute coordinates: their errors x_ref - x are wrapped into [-pi, pi] (std::remainder by
   // 2 pi) in the PID law, its integral and derivative, and the cost, in the rollout and the
   // applied law, so that the controller turns the short way round. The model still sees the
   // states as they are (its training box). None by default.
-  Eigen::Matrix<bool, N, 1> angle_wraparound = Eigen::Matrix<bool, N, 1>::Constant(false);
+  StateFlags angle_wraparound = StateFlags::Constant(state_size_, false);
 
   GainStructure gain_structure = GainStructure::kPerCoordinate;
   DerivativeSignal derivative_signal = DerivativeSignal::kErrorDifference;
@@ -190,7 +215,7 @@ struct AdaptivePidSettings {
   ModelDerivative model_derivative = ModelDerivative::kVectorJacobianProduct;
 
   // The actuator's input set U: the applied input is clipped to it.
-  Box<Scalar, M> input_box{InputVector::Constant(Scalar(-1)), InputVector::Constant(Scalar(1))};
+  Box<Scalar, M, MaxM> input_box{InputVector::Constant(input_size_, Scalar(-1)), InputVector::Constant(input_size_, Scalar(1))};
   // The gain box: after each Adam step every gain is clipped to [gain_lower, gain_upper].
   // Sizes must equal the gain count of gain_structure (3 m or 3 n m).
   GainVector gain_lower;
@@ -198,14 +223,14 @@ struct AdaptivePidSettings {
   // Gains of the first step and after reset(). Empty: the centre of the gain box.
   GainVector initial_gains;
   // Input held before the first good step and on kInvalidSettings (clamped to input_box).
-  InputVector initial_input = InputVector::Zero();
+  InputVector initial_input = InputVector::Zero(input_size_);
 
   // ---- the model's domain --------------------------------------------------------------------
   // The model's training box (read from the weight file by default_settings()). A measured
   // state outside it, widened on each side by domain_margin times its width, triggers the
   // kMeasurementOutOfDomain fallback; a predicted state there flags kPredictionOutOfDomain.
-  Box<Scalar, N> state_domain{StateVector::Constant(-std::numeric_limits<Scalar>::infinity()),
-                              StateVector::Constant(std::numeric_limits<Scalar>::infinity())};
+  Box<Scalar, N, MaxN> state_domain{StateVector::Constant(state_size_, -std::numeric_limits<Scalar>::infinity()),
+                                    StateVector::Constant(state_size_, std::numeric_limits<Scalar>::infinity())};
   Scalar domain_margin = Scalar(0.05);
   // Measurement check: a coordinate of the measurement farther than innovation_limit times the
   // domain's width from the model's one-interval prediction (from the previous measurement
@@ -213,7 +238,7 @@ struct AdaptivePidSettings {
   // infinite domain. The committed models' one-interval errors are < 0.2 % of the widths.
   Scalar innovation_limit = Scalar(0.02);
   // The observer whose estimate the controller acts on (off: the measurement itself).
-  StateEstimatorSettings<Scalar, N> estimator;
+  StateEstimatorSettings<Scalar, N, MaxN> estimator{state_size_};
 
   // ---- integral state ------------------------------------------------------------------------
   // Conditional integration: an increment of the measured error integral is dropped for a

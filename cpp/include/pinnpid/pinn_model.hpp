@@ -4,6 +4,7 @@
 #pragma once
 
 #include "pinnpid/adaptive_pid_settings.hpp"
+#include "pinnpid/detail/model_sizes.hpp"
 #include "pinnpid/mlp_common.hpp"
 #include "pinnpid/plants/box.hpp"
 
@@ -18,26 +19,32 @@ namespace pinnpid {
 template <class Net>
 struct PinnModel {
   using Scalar = typename Net::Scalar;
-  static constexpr int kStateSize = Net::kOutputSize;
-  static constexpr int kInputSize = Net::kInputSize - 1 - Net::kOutputSize;
+  using Sizes = detail::ModelSizes<Net>;
+  // Eigen::Dynamic for a runtime-sized Net (CapacityMlp): then state_size() and input_size().
+  static constexpr int kStateSize = Sizes::N;
+  static constexpr int kInputSize = Sizes::M;
+  using Settings = AdaptivePidSettings<Scalar, kStateSize, kInputSize, Sizes::kMaxN, Sizes::kMaxM>;
 
   Net net;
   std::string plant;
   double dt = 0.0;
   double t_max = 0.0;
-  Box<Scalar, kStateSize> state_box;
-  Box<Scalar, kInputSize> input_box;
+  Box<Scalar, kStateSize, Sizes::kMaxN> state_box;
+  Box<Scalar, kInputSize, Sizes::kMaxM> input_box;
+
+  int state_size() const noexcept { return Sizes::states(net); }
+  int input_size() const noexcept { return Sizes::inputs(net); }
 
   // The weights as Net (size check, test vector) plus metadata. The file must carry both
   // training boxes: a controller needs them to know where the model can be trusted.
   static PinnModel from_weights(const MlpWeights& weights) {
     PinnModel model;
     model.net = Net::from_weights(weights);
-    if (static_cast<int>(weights.state_lower.size()) != kStateSize ||
-        static_cast<int>(weights.input_lower.size()) != kInputSize) {
+    const int n = model.state_size(), m = model.input_size();
+    if (static_cast<int>(weights.state_lower.size()) != n || static_cast<int>(weights.input_lower.size()) != m) {
       throw WeightFileError(WeightFileErrorCode::kSizeMismatch,
-                            "a controller model needs its state box (" + std::to_string(kStateSize) +
-                                " entries) and input box (" + std::to_string(kInputSize) + " entries); the file has " +
+                            "a controller model needs its state box (" + std::to_string(n) +
+                                " entries) and input box (" + std::to_string(m) + " entries); the file has " +
                                 std::to_string(weights.state_lower.size()) + " and " +
                                 std::to_string(weights.input_lower.size()));
     }
@@ -47,11 +54,15 @@ struct PinnModel {
     model.plant = weights.plant;
     model.dt = weights.dt;
     model.t_max = weights.t_max;
-    for (int i = 0; i < kStateSize; ++i) {
+    model.state_box.lower.resize(n);
+    model.state_box.upper.resize(n);
+    model.input_box.lower.resize(m);
+    model.input_box.upper.resize(m);
+    for (int i = 0; i < n; ++i) {
       model.state_box.lower(i) = static_cast<Scalar>(weights.state_lower[static_cast<std::size_t>(i)]);
       model.state_box.upper(i) = static_cast<Scalar>(weights.state_upper[static_cast<std::size_t>(i)]);
     }
-    for (int i = 0; i < kInputSize; ++i) {
+    for (int i = 0; i < m; ++i) {
       model.input_box.lower(i) = static_cast<Scalar>(weights.input_lower[static_cast<std::size_t>(i)]);
       model.input_box.upper(i) = static_cast<Scalar>(weights.input_upper[static_cast<std::size_t>(i)]);
     }
@@ -60,8 +71,8 @@ struct PinnModel {
 
   // Settings defaults tied to the model: dt, the state domain and the input box. The gain box
   // (and everything else scenario-specific) is left to the caller.
-  AdaptivePidSettings<Scalar, kStateSize, kInputSize> default_settings() const {
-    AdaptivePidSettings<Scalar, kStateSize, kInputSize> settings;
+  Settings default_settings() const {
+    Settings settings(state_size(), input_size());
     settings.dt = static_cast<Scalar>(dt);
     settings.state_domain = state_box;
     settings.input_box = input_box;

@@ -16,6 +16,7 @@ endif()
 pinnpid_add_gtest(pinnpid_controller_allocation_tests CI_SANITIZE SOURCES ${_pinnpid_controller_tests}/allocation_test.cpp)
 target_include_directories(pinnpid_controller_allocation_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 target_sources(pinnpid_controller_tests PRIVATE ${_pinnpid_controller_tests}/fault_handling_test.cpp
+  ${_pinnpid_controller_tests}/capacity_model_test.cpp
   ${_pinnpid_controller_tests}/copy_safety_test.cpp
   ${_pinnpid_controller_tests}/pid_block_test.cpp
   ${_pinnpid_controller_tests}/state_estimator_test.cpp)

@@ -32,6 +32,7 @@
 
 #include <array>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 #include <type_traits>
 #include <utility>
@@ -40,6 +41,7 @@
 
 #include "pinnpid/adaptive_pid_settings.hpp"
 #include "pinnpid/detail/input_saturation.hpp"
+#include "pinnpid/detail/model_sizes.hpp"
 
 namespace pinnpid {
 namespace detail {
@@ -68,24 +70,53 @@ class HorizonProblem {
 
  public:
   using Scalar = typename Model::Scalar;
-  static constexpr int N = Model::kOutputSize;
-  static constexpr int M = Model::kInputSize - 1 - Model::kOutputSize;
-  static_assert(M >= 1, "the model input must be [t, x (kOutputSize entries), u (at least one entry)]");
+  using Sizes = ModelSizes<Model>;
+  // N, M: the state and input sizes, Eigen::Dynamic for a runtime-sized model (capacities
+  // kMaxN, kMaxM); n(), m() are the sizes either way.
+  static constexpr int N = Sizes::N;
+  static constexpr int M = Sizes::M;
+  static constexpr int kMaxN = Sizes::kMaxN;
+  static constexpr int kMaxM = Sizes::kMaxM;
+  static_assert(M == Eigen::Dynamic || M >= 1, "the model input must be [t, x (kOutputSize entries), u (at least one entry)]");
   static_assert(MaxHorizon >= 1, "MaxHorizon must be at least 1");
-  static constexpr int kMaxGains = 3 * N * M;
+  static constexpr int kMaxGains = 3 * kMaxN * kMaxM;
   static constexpr int kMaxParameters = kMaxGains * MaxHorizon;
 
-  using Settings = AdaptivePidSettings<Scalar, N, M>;
-  using State = Eigen::Matrix<Scalar, N, 1>;
-  using InputVector = Eigen::Matrix<Scalar, M, 1>;
-  using ErrorVector = Eigen::Matrix<Scalar, 3 * N, 1>;
-  using ReferenceColumns = Eigen::Matrix<Scalar, N, MaxHorizon + 1>;
+  using Settings = AdaptivePidSettings<Scalar, N, M, kMaxN, kMaxM>;
+  using State = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, kMaxN, 1>;
+  using InputVector = Eigen::Matrix<Scalar, M, 1, Eigen::ColMajor, kMaxM, 1>;
+  using ErrorVector = Eigen::Matrix<Scalar, times_three(N), 1, Eigen::ColMajor, 3 * kMaxN, 1>;
+  using ReferenceColumns = CapacityMatrix<Scalar, N, MaxHorizon + 1, kMaxN, MaxHorizon + 1>;
+  using StateFlags = typename Settings::StateFlags;
 
-  // Reads everything it needs from `settings` (sizes must already be validated) and keeps its
-  // own copy of `constraint`: the problem points at nothing but the (const, external) model, so
-  // a copied or moved controller evaluates its own barrier.
-  void configure(const Model& model, const Settings& settings, const Constraint& constraint) noexcept {
+  int n() const noexcept { return N == Eigen::Dynamic ? n_ : N; }
+  int m() const noexcept { return M == Eigen::Dynamic ? m_ : M; }
+
+  // The model, its sizes, and every vector sized and zeroed (before configure(), and on its own
+  // where the settings are invalid, so that the accessors below are sized all the same).
+  void set_model(const Model& model) noexcept {
     model_ = &model;
+    n_ = Sizes::states(model);
+    m_ = Sizes::inputs(model);
+    for (State* x : {&q_, &q_terminal_, &bias_, &p_setpoint_off_, &d_setpoint_off_}) x->setZero(n());
+    for (InputVector* x : {&r_, &rate_weight_, &u_previous_, &feedforward_, &input_lower_, &input_upper_}) x->setZero(m());
+    saturation_scale_.setOnes(m());
+    wrap_.setConstant(n(), false);
+    reference_.setZero(n(), MaxHorizon + 1);
+    for (State& x : x_) x.setZero(n());
+    for (State& x : e_) x.setZero(n());
+    for (State& x : ei_) x.setZero(n());
+    for (State& x : ed_) x.setZero(n());
+    for (ErrorVector& x : error_) x.setZero(3 * n());
+    for (InputVector& x : v_) x.setZero(m());
+    for (InputVector& x : u_) x.setZero(m());
+    for (InputVector& x : slope_) x.setZero(m());
+  }
+
+  // Reads everything it needs from `settings` (sizes must already be validated, set_model()
+  // called) and keeps its own copy of `constraint`: the problem points at nothing but the
+  // (const, external) model, so a copied or moved controller evaluates its own barrier.
+  void configure(const Settings& settings, const Constraint& constraint) noexcept {
     constraint_ = constraint;
     schedule_ = settings.gain_schedule;
     horizon_ = schedule_ == GainSchedule::kOneStepAhead ? 1 : settings.horizon;
@@ -96,10 +127,10 @@ class HorizonProblem {
     r_ = settings.input_weight;
     mu_ = settings.regularization_weight;
     rate_weight_ = settings.input_rate_weight;
-    p_setpoint_off_ = State::Ones() - settings.setpoint_weight;
-    d_setpoint_off_ = State::Ones() - settings.derivative_setpoint_weight;
+    p_setpoint_off_ = State::Ones(n()) - settings.setpoint_weight;
+    d_setpoint_off_ = State::Ones(n()) - settings.derivative_setpoint_weight;
     setpoint_weighted_ = (p_setpoint_off_.array() != Scalar(0)).any() || (d_setpoint_off_.array() != Scalar(0)).any();
-    feedforward_.setZero();
+    feedforward_.setZero(m());
     wrap_ = settings.angle_wraparound;
     wrap_any_ = wrap_.any();
     filter_ = settings.derivative_signal == DerivativeSignal::kErrorDifference && settings.derivative_filter_time > Scalar(0)
@@ -108,7 +139,7 @@ class HorizonProblem {
     rate_active_ = (rate_weight_.array() != Scalar(0)).any();
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
-    bias_.setZero();
+    bias_.setZero(n());
     quadrature_ = settings.quadrature;
     saturation_ = settings.saturation;
     use_vjp_ = kHasVjp && settings.model_derivative == ModelDerivative::kVectorJacobianProduct;
@@ -118,19 +149,20 @@ class HorizonProblem {
         std::numeric_limits<Scalar>::min());
     gains_ = gain_count(settings);
     const bool velocity = settings.derivative_signal == DerivativeSignal::kVelocityError;
+    const int n_states = n(), n_inputs = m();
     if (settings.gain_structure == GainStructure::kPerCoordinate) {
-      for (int i = 0; i < M; ++i) {
+      for (int i = 0; i < n_inputs; ++i) {
         row_[static_cast<std::size_t>(i)] = i;
         col_[static_cast<std::size_t>(i)] = i;  // Kp_i on e_i
-        row_[static_cast<std::size_t>(M + i)] = i;
-        col_[static_cast<std::size_t>(M + i)] = N + i;  // Ki_i on e_int_i
-        row_[static_cast<std::size_t>(2 * M + i)] = i;
-        col_[static_cast<std::size_t>(2 * M + i)] = velocity ? M + i : 2 * N + i;  // Kd_i
+        row_[static_cast<std::size_t>(n_inputs + i)] = i;
+        col_[static_cast<std::size_t>(n_inputs + i)] = n_states + i;  // Ki_i on e_int_i
+        row_[static_cast<std::size_t>(2 * n_inputs + i)] = i;
+        col_[static_cast<std::size_t>(2 * n_inputs + i)] = velocity ? n_inputs + i : 2 * n_states + i;  // Kd_i
       }
     } else {
       for (int a = 0; a < gains_; ++a) {
-        row_[static_cast<std::size_t>(a)] = a / (3 * N);
-        col_[static_cast<std::size_t>(a)] = a % (3 * N);
+        row_[static_cast<std::size_t>(a)] = a / (3 * n_states);
+        col_[static_cast<std::size_t>(a)] = a % (3 * n_states);
       }
     }
     switch (quadrature_) {
@@ -149,7 +181,8 @@ class HorizonProblem {
   }
 
   static int gain_count(const Settings& settings) noexcept {
-    return settings.gain_structure == GainStructure::kPerCoordinate ? 3 * M : 3 * N * M;
+    return settings.gain_structure == GainStructure::kPerCoordinate ? 3 * settings.input_size()
+                                                                     : 3 * settings.state_size() * settings.input_size();
   }
 
   int horizon() const noexcept { return horizon_; }
@@ -182,7 +215,7 @@ class HorizonProblem {
   // x with the revolute coordinates' entries wrapped into [-pi, pi] (an error or a difference).
   State wrapped(State x) const noexcept {
     if (!wrap_any_) return x;
-    for (int i = 0; i < N; ++i) {
+    for (int i = 0; i < n(); ++i) {
       if (wrap_(i)) x(i) = std::remainder(x(i), Scalar(2 * 3.14159265358979323846));
     }
     return x;
@@ -195,11 +228,11 @@ class HorizonProblem {
   }
 
   ErrorVector initial_error_vector() const noexcept {
-    ErrorVector error;
-    error.template head<N>() = wrapped(reference_.col(0) - x_[0]);
-    error.template segment<N>(N) = ei_[0];
-    error.template tail<N>() = ed_[0];
-    if (setpoint_weighted_) error.template head<N>() -= p_setpoint_off_.cwiseProduct(reference_.col(0));
+    ErrorVector error(3 * n());
+    error.template head<N>(n()) = wrapped(reference_.col(0) - x_[0]);
+    error.template segment<N>(n(), n()) = ei_[0];
+    error.template segment<N>(2 * n(), n()) = ed_[0];
+    if (setpoint_weighted_) error.template head<N>(n()) -= p_setpoint_off_.cwiseProduct(reference_.col(0));
     return error;
   }
 
@@ -236,16 +269,16 @@ class HorizonProblem {
     const bool simpson = quadrature_ == Quadrature::kSimpson;
     const Scalar half = Scalar(0.5);
     Scalar cost = Scalar(0);
-    typename Model::Input z;
-    typename Model::Output y;
+    typename Model::Input z(1 + n() + m());
+    typename Model::Output y(n());
     for (int j = 0; j < horizon_; ++j) {
       const std::size_t s = static_cast<std::size_t>(j);
       const Scalar* gains = gains_of(values, j);
       e_[s] = wrapped(reference_.col(j) - x_[s]);
       error_[s] << e_[s], ei_[s], ed_[s];
-      if (setpoint_weighted_) error_[s].template head<N>() -= p_setpoint_off_.cwiseProduct(reference_.col(j));
+      if (setpoint_weighted_) error_[s].template head<N>(n()) -= p_setpoint_off_.cwiseProduct(reference_.col(j));
       pid_output(gains, error_[s], v_[s]);
-      for (int i = 0; i < M; ++i) {
+      for (int i = 0; i < m(); ++i) {
         Scalar slope;
         u_[s](i) = saturation_ == InputSaturation::kSmooth
                        ? smooth_clip(v_[s](i), input_lower_(i), input_upper_(i), saturation_scale_(i), &slope)
@@ -253,12 +286,12 @@ class HorizonProblem {
         slope_[s](i) = slope;
       }
       z(0) = dt_;
-      z.template segment<N>(1) = x_[s];
-      z.template segment<M>(1 + N) = u_[s];
+      z.template segment<N>(1, n()) = x_[s];
+      z.template segment<M>(1 + n(), m()) = u_[s];
       evaluate_model(z, y, with_gradient, jacobian_end_[s], trace_end_[s]);
       x_[s + 1] = y + bias_;
       State quadrature_sum = w_start_ * x_[s] + w_end_ * x_[s + 1];
-      State midpoint = State::Zero();
+      State midpoint = State::Zero(n());
       if (simpson) {
         z(0) = half * dt_;
         evaluate_model(z, y, with_gradient, jacobian_mid_[s], trace_mid_[s]);
@@ -313,15 +346,15 @@ class HorizonProblem {
     const bool simpson = quadrature_ == Quadrature::kSimpson;
     const std::size_t t_end = static_cast<std::size_t>(horizon_);
     State gx = -q_terminal_.cwiseProduct(e_[t_end]);
-    State gi = State::Zero();
-    State gd = State::Zero();
+    State gi = State::Zero(n());
+    State gd = State::Zero(n());
     const Scalar inv_dt = Scalar(1) / dt_;
     const Scalar raw_share = Scalar(1) - filter_;  // d e_deri_{j+1} / d (raw difference)
     for (int j = horizon_ - 1; j >= 0; --j) {
       const std::size_t s = static_cast<std::size_t>(j);
       const State gy = gx - raw_share * inv_dt * gd - w_end_ * gi;
       State gxj = raw_share * inv_dt * gd - w_start_ * gi;
-      InputVector gu = InputVector::Zero();
+      InputVector gu = InputVector::Zero(m());
       pull_back(s, dt_, gy, jacobian_end_[s], trace_end_[s], gxj, gu);
       if (simpson) {
         const State gm = -w_mid_ * gi;
@@ -338,14 +371,14 @@ class HorizonProblem {
       const InputVector gv = slope_[s].cwiseProduct(gu);
       Scalar* grad_gains = gradient + (schedule_ == GainSchedule::kPerStep ? j * gains_ : 0);
       const Scalar* gains = gains_of(values, j);
-      ErrorVector g_error = ErrorVector::Zero();
+      ErrorVector g_error = ErrorVector::Zero(3 * n());
       for (int a = 0; a < gains_; ++a) {
         grad_gains[a] += gv(row(a)) * error_[s](col(a));
         g_error(col(a)) += gains[a] * gv(row(a));
       }
-      gxj -= g_error.template head<N>();
-      gij += g_error.template segment<N>(N);
-      gdj += g_error.template tail<N>();
+      gxj -= g_error.template head<N>(n());
+      gij += g_error.template segment<N>(n(), n());
+      gdj += g_error.template segment<N>(2 * n(), n());
       gx = gxj;
       gi = gij;
       gd = gdj;
@@ -391,23 +424,25 @@ class HorizonProblem {
                  State& gx, InputVector& gu) const noexcept {
     if constexpr (kHasVjp) {
       if (use_vjp_) {
-        typename Model::Input z;
+        typename Model::Input z(1 + n() + m());
         z(0) = t;
-        z.template segment<N>(1) = x_[j];
-        z.template segment<M>(1 + N) = u_[j];
-        typename Model::Input gz;
+        z.template segment<N>(1, n()) = x_[j];
+        z.template segment<M>(1 + n(), m()) = u_[j];
+        typename Model::Input gz(1 + n() + m());
         model_->vector_jacobian_product(z, trace, g, gz);
-        gx += gz.template segment<N>(1);
-        gu += gz.template segment<M>(1 + N);
+        gx += gz.template segment<N>(1, n());
+        gu += gz.template segment<M>(1 + n(), m());
         return;
       }
     }
     (void)trace;
-    gx.noalias() += jacobian.template block<N, N>(0, 1).transpose() * g;
-    gu.noalias() += jacobian.template block<N, M>(0, 1 + N).transpose() * g;
+    gx.noalias() += jacobian.template block<N, N>(0, 1, n(), n()).transpose() * g;
+    gu.noalias() += jacobian.template block<N, M>(0, 1 + n(), n(), m()).transpose() * g;
   }
 
   const Model* model_ = nullptr;
+  int n_ = N == Eigen::Dynamic ? 0 : N;
+  int m_ = M == Eigen::Dynamic ? 0 : M;
   bool use_vjp_ = false;
   Constraint constraint_{};
   typename Model::Workspace workspace_;
@@ -415,33 +450,33 @@ class HorizonProblem {
   int horizon_ = 1;
   int gains_ = 0;
   Scalar dt_ = Scalar(0.2);
-  State q_ = State::Zero();
-  State q_terminal_ = State::Zero();
-  InputVector r_ = InputVector::Zero();
+  State q_;
+  State q_terminal_;
+  InputVector r_;
   Scalar mu_ = Scalar(1);
-  InputVector rate_weight_ = InputVector::Zero();
+  InputVector rate_weight_;
   bool rate_active_ = false;
   Scalar smoothness_ = Scalar(0);
-  InputVector u_previous_ = InputVector::Zero();
-  InputVector feedforward_ = InputVector::Zero();
-  State bias_ = State::Zero();
-  State p_setpoint_off_ = State::Zero();  // 1 - b
-  State d_setpoint_off_ = State::Zero();  // 1 - c
+  InputVector u_previous_;
+  InputVector feedforward_;
+  State bias_;
+  State p_setpoint_off_;  // 1 - b
+  State d_setpoint_off_;  // 1 - c
   bool setpoint_weighted_ = false;
   Scalar filter_ = Scalar(0);  // a of the derivative filter
-  Eigen::Matrix<bool, N, 1> wrap_ = Eigen::Matrix<bool, N, 1>::Constant(false);  // revolute coordinates
+  StateFlags wrap_;  // revolute coordinates
   bool wrap_any_ = false;
   std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
-  InputVector input_lower_ = InputVector::Zero();
-  InputVector input_upper_ = InputVector::Zero();
-  InputVector saturation_scale_ = InputVector::Ones();
+  InputVector input_lower_;
+  InputVector input_upper_;
+  InputVector saturation_scale_;
   Scalar w_start_ = Scalar(0), w_mid_ = Scalar(0), w_end_ = Scalar(0);
   std::array<int, static_cast<std::size_t>(kMaxGains)> row_{};
   std::array<int, static_cast<std::size_t>(kMaxGains)> col_{};
 
-  ReferenceColumns reference_ = ReferenceColumns::Zero();
+  ReferenceColumns reference_;
   std::array<State, MaxHorizon + 1> x_{};
   std::array<State, MaxHorizon + 1> e_{};
   std::array<State, MaxHorizon + 1> ei_{};

@@ -15,6 +15,8 @@
 //   scaled_input(), activation(l), derivative(), tangent(slot) with slot 0/1 and stride
 //   tangent_stride() (>= every width), adjoint(slot) with stride adjoint_stride(),
 //   plain_output(), plain_jacobian() (output_size() x input_size()).
+// The vector-Jacobian product reads a trace of one evaluation instead: the hidden activations
+// (layer l at activations + l * stride) and the plain output.
 #pragma once
 
 #include <Eigen/Core>
@@ -139,6 +141,49 @@ void compute_plain_jacobian_reverse(const Net& net, Workspace& ws) noexcept {
   // The In x Out product is the transposed Jacobian: store element (i, j) at J(j, i).
   scaled_transposed_product<Scalar>(net.input_size(), outputs, width, net.scaled_input_weight_data(), width,
                                     ws.adjoint(slot), stride, nullptr, ws.plain_jacobian(), outputs, 1);
+}
+
+// gz = (d y / d z)^T gy at the evaluation whose hidden activations (layer l at activations + l
+// * stride) and plain output are given: one backward pass, a = W_out^T (g .* output_scale),
+// a <- W_l^T (a .* (1 - h_l^2)) down the layers, gz = (W_0 diag(input_scale))^T a, plus the
+// output form's terms. MaxWidth and MaxOut bound the widths (stack scratch).
+template <int MaxWidth, int MaxOut, typename Net, typename Scalar>
+void vector_jacobian_product(const Net& net, const Scalar* z, const Scalar* activations, Eigen::Index stride,
+                             const Scalar* plain, const Scalar* gy, Scalar* gz) noexcept {
+  const int last = net.hidden_layers();
+  const Eigen::Index inputs = net.input_size();
+  const Eigen::Index outputs = net.output_size();
+  const bool residual = net.output_form() == OutputForm::kInitialStateResidual && inputs >= 1 + outputs;
+  Scalar g_plain[MaxOut];
+  const Scalar* scale = net.output_scale_data();
+  for (Eigen::Index i = 0; i < outputs; ++i) g_plain[i] = (residual ? z[0] * gy[i] : gy[i]) * scale[i];
+  Scalar buffer[2][MaxWidth];
+  int slot = 0;
+  Eigen::Index width = net.hidden_width(last - 1);
+  VectorMap<Scalar>(buffer[slot], width).noalias() =
+      ConstMatrixMap<Scalar>(net.weight_data(last), outputs, width, Eigen::OuterStride<>(outputs)).transpose() *
+      ConstVectorMap<Scalar>(g_plain, outputs);
+  for (int l = last - 1; l >= 0; --l) {
+    Scalar* a = buffer[slot];
+    const Scalar* h = activations + l * stride;
+    for (Eigen::Index k = 0; k < width; ++k) a[k] *= Scalar(1) - h[k] * h[k];  // through tanh
+    if (l == 0) break;
+    const Eigen::Index previous_width = net.hidden_width(l - 1);
+    VectorMap<Scalar>(buffer[1 - slot], previous_width).noalias() =
+        ConstMatrixMap<Scalar>(net.weight_data(l), width, previous_width, Eigen::OuterStride<>(width)).transpose() *
+        ConstVectorMap<Scalar>(a, width);
+    slot = 1 - slot;
+    width = previous_width;
+  }
+  VectorMap<Scalar>(gz, inputs).noalias() =
+      ConstMatrixMap<Scalar>(net.scaled_input_weight_data(), width, inputs, Eigen::OuterStride<>(width)).transpose() *
+      ConstVectorMap<Scalar>(buffer[slot], width);
+  if (residual) {
+    Scalar dot = Scalar(0);
+    for (Eigen::Index i = 0; i < outputs; ++i) dot += plain[i] * gy[i];
+    gz[0] += dot;
+    for (Eigen::Index i = 0; i < outputs; ++i) gz[1 + i] += gy[i];
+  }
 }
 
 // y = y_plain, or y = x0 + t y_plain with z = [t, x0, ...].

@@ -6,14 +6,15 @@
 
 namespace pinnpid {
 
-template <typename Scalar, int N>
+// N = Eigen::Dynamic with a capacity MaxN: runtime-sized, stored without heap.
+template <typename Scalar, int N, int MaxN = N>
 struct Box {
-  using Vector = Eigen::Matrix<Scalar, N, 1>;
+  using Vector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
 
   Vector lower;
   Vector upper;
 
-  static constexpr int size() noexcept { return N; }
+  int size() const noexcept { return static_cast<int>(lower.size()); }
 
   // Closed box: a point on the boundary is inside, so a saturated input (|u| = bound) counts
   // as admissible.
@@ -29,8 +30,8 @@ struct Box {
   Vector width() const noexcept { return upper - lower; }
 
   template <typename Other>
-  Box<Other, N> cast() const {
-    return Box<Other, N>{lower.template cast<Other>(), upper.template cast<Other>()};
+  Box<Other, N, MaxN> cast() const {
+    return Box<Other, N, MaxN>{lower.template cast<Other>(), upper.template cast<Other>()};
   }
 };
 
