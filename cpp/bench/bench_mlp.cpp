@@ -252,6 +252,15 @@ void print_controller_summary(const std::map<std::string, SummaryReporter::Resul
                 one->second.nanoseconds_per_call * 1e-3, hundred->second.nanoseconds_per_call * 1e-3);
     if (std::string(scalar) == "double") {
       std::printf("  Target: one iteration in double <= 200 us: %s\n", iteration_us <= 200.0 ? "met" : "NOT met");
+      const auto runtime_one = results.find("controller/manipulator/runtime/step_iterations:1");
+      const auto runtime_hundred = results.find("controller/manipulator/runtime/step_iterations:100");
+      if (runtime_one != results.end() && runtime_hundred != results.end()) {
+        const double runtime_us =
+            (runtime_hundred->second.nanoseconds_per_call - runtime_one->second.nanoseconds_per_call) / 99.0 * 1e-3;
+        std::printf("  runtime-sized CapacityMlp, same file: one iteration %.1f us = %.2f x the fixed-size one "
+                    "(target <= 1.3 x: %s)\n",
+                    runtime_us, runtime_us / iteration_us, runtime_us <= 1.3 * iteration_us ? "met" : "NOT met");
+      }
     }
   }
 }

@@ -46,8 +46,45 @@ def test_settings_errors_name_the_problem() -> None:
         pinnpid.AdaptivePid(MSD, {"gain_box": [0, 1]})
     with pytest.raises(ValueError, match="unknown value 'sometimes'"):
         pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "gain_schedule": "sometimes"})
-    with pytest.raises(ValueError, match="needs an MSD model"):
+    with pytest.raises(ValueError, match="needs a model of 2 states and 1 input"):
         pinnpid.AdaptivePid(MANIPULATOR, PAPER_MANIPULATOR, constraint="msd_routh_hurwitz")
+
+
+def random_weight_file(path, sizes: list[int], seed: int = 0) -> str:
+    """A random tanh network z = [t, x, u] -> x of the given layer sizes, with its test vector."""
+    from train.weight_file import MlpWeights, write_weight_file
+
+    rng = np.random.default_rng(seed)
+    n, m = sizes[-1], sizes[0] - 1 - sizes[-1]
+    weights = MlpWeights(
+        weights=[rng.normal(0, 1 / np.sqrt(a), (b, a)) for a, b in zip(sizes[:-1], sizes[1:])],
+        biases=[rng.normal(0, 0.1, b) for b in sizes[1:]],
+        input_offset=np.zeros(sizes[0]), input_scale=np.ones(sizes[0]),
+        output_offset=np.zeros(n), output_scale=np.ones(n), output_form="initial_state_residual",
+        plant="random", dt=0.2, t_max=0.25, state_lower=-np.ones(n), state_upper=np.ones(n),
+        input_lower=-np.ones(m), input_upper=np.ones(m))
+    z = np.column_stack([rng.uniform(0, 0.25, 3), rng.uniform(-1, 1, (3, sizes[0] - 1))])
+    write_weight_file(path, weights.with_test_vector(z))
+    return str(path)
+
+
+def test_any_architecture_within_the_capacity_runs_and_beyond_it_is_refused(tmp_path) -> None:
+    """A weight file of any size within n <= 8, m <= 4, widths <= 128, <= 6 layers gets a controller;
+    one beyond is refused with the limit named."""
+    path = random_weight_file(tmp_path / "three.pinn", [6, 24, 10, 3])
+    ctl = pinnpid.AdaptivePid(path, {"gain_lower": [0, 0] * 3, "gain_upper": [2, 2] * 3, "deterministic": True,
+                                     "max_iterations": 5})
+    assert (ctl.state_size, ctl.input_size, ctl.gain_count) == (3, 2, 6)
+    result = ctl.step(np.zeros(3), np.full(3, 0.2))
+    assert result["input"].shape == (2,) and result["iterations"] == 5
+    with pytest.raises(ValueError, match="x: expected length 3"):
+        ctl.step(np.zeros(4), np.zeros(4))
+    wide = random_weight_file(tmp_path / "wide.pinn", [7, 129, 4])
+    with pytest.raises(pinnpid.WeightFileError, match="hidden layer 1 has width 129, beyond the limit of 128"):
+        pinnpid.AdaptivePid(wide, {"gain_lower": [0] * 6, "gain_upper": [1] * 6})
+    many = random_weight_file(tmp_path / "many.pinn", [14, 8, 9])
+    with pytest.raises(pinnpid.WeightFileError, match="9 states exceed the limit of 8"):
+        pinnpid.AdaptivePid(many, {"gain_lower": [0] * 12, "gain_upper": [1] * 12})
 
 
 def test_cost_gradient_is_the_adjoint_one() -> None:

@@ -55,6 +55,20 @@ def test_tiny_msd_run_learns_and_exports_to_cpp(tmp_path: Path) -> None:
         jac = torch.autograd.functional.jacobian(single, torch.tensor(z[k])).numpy()  # reverse mode
         np.testing.assert_allclose(net.jacobian(z[k]), jac, rtol=0, atol=1e-10)
 
+    # A 16x2 network (no fixed-size type compiled for it) drives the controller: 20 closed-loop
+    # steps against the CVODE plant move the mass towards the reference, inputs in the box.
+    ctl = pinnpid.AdaptivePid(str(tmp_path / "msd.pinn"), {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5],
+                                                           "state_weight": [1000.0, 1.0], "deterministic": True,
+                                                           "max_iterations": 50})
+    assert (ctl.state_size, ctl.input_size, ctl.gain_count) == (2, 1, 3)
+    plant = pinnpid.MassSpringDamper()
+    x, reference = np.array([-0.7, 0.0]), np.array([0.0, 0.0])
+    for _ in range(20):
+        step = ctl.step(x, reference)
+        assert step["status"] in ("iteration_limit", "converged") and abs(step["input"][0]) <= 1.0
+        x = pinnpid.simulate_zoh(plant, x, step["input"], [0.2])[-1]
+    assert abs(x[0]) < 0.5 * 0.7, f"position after 4 s: {x[0]:.3f}"
+
 
 def exact_msd_flow(z: torch.Tensor, plant) -> tuple[torch.Tensor, torch.Tensor]:
     """phi and d/dt phi of the exact ZOH solution, by the matrix exponential of [A B; 0 0]."""

@@ -272,7 +272,7 @@ class AdaptivePid {
   bool set_gains(const GainVector& gains, bool adapt) noexcept {
     const int p = gain_count();
     if (error_ || gains.size() != p || !gains.allFinite()) return false;
-    GainVector clipped = gains;
+    GainVector clipped(p);  // filled entry by entry: GCC 12 sees a possibly negative size in a copy
     for (int a = 0; a < p; ++a) {
       clipped(a) = detail::safe_clip(gains(a), settings_.gain_lower(a), settings_.gain_upper(a), gains(a));
     }

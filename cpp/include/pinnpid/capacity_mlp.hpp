@@ -6,7 +6,9 @@
 // let the compiler unroll the small products.
 //
 // Same model and evaluation code as Mlp (detail/mlp_evaluation.hpp), so for the same weights
-// forward(), the Jacobians and the vector-Jacobian product are bit-identical to Mlp's. The
+// forward() and the Jacobian are Mlp's to the last bit as measured (Eigen may pick other product
+// kernels for other leading dimensions, so that is not promised), and the vector-Jacobian
+// product, Mlp's own fixed-size one in Mlp, agrees to rounding. The
 // weights live on the heap, allocated once by from_weights(); the Workspace and Trace are
 // fixed-capacity objects (no heap), so evaluation never allocates. A model beyond the capacity
 // is refused by from_weights() with a kSizeMismatch error naming the limit.

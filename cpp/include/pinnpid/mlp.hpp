@@ -151,8 +151,20 @@ class Mlp {
   // gz = (d y / d z)^T gy at the evaluation `trace` recorded for input z: one backward pass
   // (about the cost of forward), instead of the In columns of the forward-mode Jacobian.
   void vector_jacobian_product(const Input& z, const Trace& trace, const Output& gy, Input& gz) const noexcept {
-    detail::vector_jacobian_product<Hidden, Out>(*this, z.data(), trace.activation.data(), Hidden, trace.plain.data(),
-                                                 gy.data(), gz.data());
+    const bool residual = output_form_ == OutputForm::kInitialStateResidual;
+    const Output g_plain = (residual ? Output(z(0) * gy) : gy).cwiseProduct(output_scale_);
+    // lazyProduct: coefficient-wise kernels, which GCC 12 vectorises without the false
+    // -Waggressive-loop-optimizations it reports inside Eigen's GEMV here.
+    HiddenVector a = output_weight_.transpose().lazyProduct(g_plain);  // d / d h_L
+    for (int l = Layers - 1; l >= 0; --l) {
+      a = a.cwiseProduct((HiddenVector::Ones() - trace.activation.col(l).cwiseAbs2()));  // through tanh
+      if (l > 0) a = hidden_weight_[static_cast<std::size_t>(l - 1)].transpose().lazyProduct(a).eval();
+    }
+    gz = scaled_input_weight_.transpose().lazyProduct(a);
+    if (residual) {
+      gz(0) += trace.plain.dot(gy);
+      gz.template segment<Out>(1) += gy;
+    }
   }
 
   // Convenience overloads with a Workspace on the stack.

@@ -1,7 +1,9 @@
 // Python bindings of the controller (pinnpid.AdaptivePid) and of the scenario runner
-// (pinnpid.run_scenario), so that a notebook can drive everything without the CLI. The model
-// file's plant picks the compiled network (manipulator 7-64x4-4, MSD 4-32x3-2); settings are a
-// dict whose keys are AdaptivePidSettings' fields (enums by lower-case name).
+// (pinnpid.run_scenario), so that a notebook can drive everything without the CLI. A weight file
+// with the layer sizes of a committed model runs on its fixed-size network (manipulator
+// 7-64x4-4, MSD 4-32x3-2); any other that fits CapacityMlp's capacity (n <= 8 states, m <= 4
+// inputs, widths <= 128, <= 6 hidden layers) on the runtime-sized one. Settings are a dict whose
+// keys are AdaptivePidSettings' fields (enums by lower-case name).
 #include "controller_bindings.hpp"
 
 #include <pybind11/numpy.h>
@@ -14,6 +16,7 @@
 
 #include "closed_loop.hpp"
 #include "pinnpid/adaptive_pid.hpp"
+#include "pinnpid/capacity_mlp.hpp"
 #include "pinnpid/mlp.hpp"
 #include "pinnpid/pinn_model.hpp"
 #include "scenario.hpp"
@@ -63,6 +66,7 @@ class ControllerHandle {
   virtual void set_manual(const Vector& input) = 0;
   virtual void set_automatic() = 0;
   virtual int state_size() const = 0;
+  virtual int input_size() const = 0;
 };
 
 template <class Net, class Constraint>
@@ -70,11 +74,11 @@ class ControllerImpl final : public ControllerHandle {
  public:
   using Controller = pinnpid::AdaptivePid<Net, 20, Constraint>;
   using Settings = typename Controller::Settings;
-  static constexpr int N = Controller::kStateSize;
-  static constexpr int M = Controller::kInputSize;
 
   ControllerImpl(const pinnpid::MlpWeights& weights, const py::dict& options)
-      : model_(std::make_unique<pinnpid::PinnModel<Net>>(pinnpid::PinnModel<Net>::from_weights(weights))) {
+      : model_(std::make_unique<pinnpid::PinnModel<Net>>(pinnpid::PinnModel<Net>::from_weights(weights))),
+        n_(model_->state_size()),
+        m_(model_->input_size()) {
     Settings s = model_->default_settings();
     for (const auto& [key_handle, value] : options) {
       const std::string key = py::cast<std::string>(key_handle);
@@ -143,36 +147,37 @@ class ControllerImpl final : public ControllerHandle {
     }
   }
   void set_feedforward(const Vector& feedforward) override {
-    if (feedforward.size() != M || !controller_->set_feedforward(feedforward)) {
-      throw py::value_error("set_feedforward: expected " + std::to_string(M) + " finite values");
+    if (feedforward.size() != m_ || !controller_->set_feedforward(feedforward)) {
+      throw py::value_error("set_feedforward: expected " + std::to_string(m_) + " finite values");
     }
   }
   void set_manual(const Vector& input) override {
-    if (input.size() != M) throw py::value_error("set_manual: expected " + std::to_string(M) + " values");
+    if (input.size() != m_) throw py::value_error("set_manual: expected " + std::to_string(m_) + " values");
     controller_->set_manual(input);
   }
   void set_automatic() override { controller_->set_automatic(); }
-  int state_size() const override { return N; }
+  int state_size() const override { return n_; }
+  int input_size() const override { return m_; }
 
  private:
-  static void check(const Vector& x, const Eigen::MatrixXd& reference) {
-    if (x.size() != N) throw py::value_error("x: expected length " + std::to_string(N));
-    if (reference.rows() != N || reference.cols() < 1) {
-      throw py::value_error("reference: expected shape (" + std::to_string(N) + ",) or (" + std::to_string(N) + ", k)");
+  void check(const Vector& x, const Eigen::MatrixXd& reference) const {
+    if (x.size() != n_) throw py::value_error("x: expected length " + std::to_string(n_));
+    if (reference.rows() != n_ || reference.cols() < 1) {
+      throw py::value_error("reference: expected shape (" + std::to_string(n_) + ",) or (" + std::to_string(n_) + ", k)");
     }
   }
 
-  static void apply(Settings& s, const std::string& key, const py::handle& v) {
+  void apply(Settings& s, const std::string& key, const py::handle& v) const {
     using namespace pinnpid;
     const auto real = [&] { return py::cast<double>(v); };
     if (key == "horizon") s.horizon = py::cast<int>(v);
     else if (key == "dt") s.dt = real();
-    else if (key == "state_weight") s.state_weight = vector_from(v, N, key);
-    else if (key == "input_weight") s.input_weight = vector_from(v, M, key);
-    else if (key == "terminal_weight") s.terminal_weight = vector_from(v, N, key);
+    else if (key == "state_weight") s.state_weight = vector_from(v, n_, key);
+    else if (key == "input_weight") s.input_weight = vector_from(v, m_, key);
+    else if (key == "terminal_weight") s.terminal_weight = vector_from(v, n_, key);
     else if (key == "regularization_weight") s.regularization_weight = real();
-    else if (key == "reference_init") s.reference_init = vector_from(v, N, key);
-    else if (key == "input_rate_weight") s.input_rate_weight = vector_from(v, M, key);
+    else if (key == "reference_init") s.reference_init = vector_from(v, n_, key);
+    else if (key == "input_rate_weight") s.input_rate_weight = vector_from(v, m_, key);
     else if (key == "gain_smoothness_weight") s.gain_smoothness_weight = real();
     else if (key == "gain_regularization") {
       s.gain_regularization = enum_from<GainRegularization>(
@@ -195,14 +200,14 @@ class ControllerImpl final : public ControllerHandle {
     } else if (key == "saturation") {
       s.saturation = enum_from<InputSaturation>(v, key, {{"hard", InputSaturation::kHard}, {"smooth", InputSaturation::kSmooth}});
     } else if (key == "saturation_width") s.saturation_width = real();
-    else if (key == "input_lower") s.input_box.lower = vector_from(v, M, key);
-    else if (key == "input_upper") s.input_box.upper = vector_from(v, M, key);
+    else if (key == "input_lower") s.input_box.lower = vector_from(v, m_, key);
+    else if (key == "input_upper") s.input_box.upper = vector_from(v, m_, key);
     else if (key == "gain_lower") s.gain_lower = vector_from(v, -1, key);
     else if (key == "gain_upper") s.gain_upper = vector_from(v, -1, key);
     else if (key == "initial_gains") s.initial_gains = vector_from(v, -1, key);
-    else if (key == "initial_input") s.initial_input = vector_from(v, M, key);
-    else if (key == "state_lower") s.state_domain.lower = vector_from(v, N, key);
-    else if (key == "state_upper") s.state_domain.upper = vector_from(v, N, key);
+    else if (key == "initial_input") s.initial_input = vector_from(v, m_, key);
+    else if (key == "state_lower") s.state_domain.lower = vector_from(v, n_, key);
+    else if (key == "state_upper") s.state_domain.upper = vector_from(v, n_, key);
     else if (key == "domain_margin") s.domain_margin = real();
     else if (key == "anti_windup") s.anti_windup = py::cast<bool>(v);
     else if (key == "integral_limit") s.integral_limit = real();
@@ -221,21 +226,22 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "deterministic") s.deterministic = py::cast<bool>(v);
     else if (key == "innovation_limit") s.innovation_limit = real();
     else if (key == "estimator") s.estimator.enabled = py::cast<bool>(v);
-    else if (key == "estimator_state_gain") s.estimator.state_gain = vector_from(v, N, key);
-    else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, N, key);
-    else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, N, key);
-    else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, N, key);
-    else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, N, key);
+    else if (key == "estimator_state_gain") s.estimator.state_gain = vector_from(v, n_, key);
+    else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, n_, key);
+    else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, n_, key);
+    else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, n_, key);
+    else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_filter_time") s.derivative_filter_time = real();
     else if (key == "angle_wraparound") {
       const auto flags = py::cast<std::vector<bool>>(v);
-      if (static_cast<int>(flags.size()) != N) throw py::value_error("angle_wraparound: expected " + std::to_string(N) + " flags");
-      for (int i = 0; i < N; ++i) s.angle_wraparound(i) = flags[static_cast<std::size_t>(i)];
+      if (static_cast<int>(flags.size()) != n_) throw py::value_error("angle_wraparound: expected " + std::to_string(n_) + " flags");
+      for (int i = 0; i < n_; ++i) s.angle_wraparound(i) = flags[static_cast<std::size_t>(i)];
     }
     else throw py::value_error("settings: unknown key '" + key + "'");
   }
 
   std::unique_ptr<pinnpid::PinnModel<Net>> model_;  // outlives controller_, which points into it
+  int n_, m_;
   std::unique_ptr<Controller> controller_;
 };
 
@@ -244,16 +250,21 @@ std::unique_ptr<ControllerHandle> make_handle(const std::string& path, const py:
   const pinnpid::MlpWeights weights = pinnpid::read_weight_file(path);
   const bool rh = constraint == "msd_routh_hurwitz";
   if (!constraint.empty() && !rh) throw py::value_error("constraint: unknown '" + constraint + "' (msd_routh_hurwitz)");
-  if (weights.plant == "manipulator") {
-    if (rh) throw py::value_error("constraint 'msd_routh_hurwitz' needs an MSD model");
-    return std::make_unique<ControllerImpl<pinnpid::Mlp<double, 7, 64, 4, 4>, pinnpid::NoGainConstraint>>(weights, settings);
+  if (rh && !(weights.output_size() == 2 && weights.input_size() == 4)) {
+    throw py::value_error("constraint 'msd_routh_hurwitz' needs a model of 2 states and 1 input (the MSD's)");
   }
-  if (weights.plant == "msd") {
-    using Net = pinnpid::Mlp<double, 4, 32, 3, 2>;
-    if (rh) return std::make_unique<ControllerImpl<Net, pinnpid::MsdRouthHurwitz>>(weights, settings);
-    return std::make_unique<ControllerImpl<Net, pinnpid::NoGainConstraint>>(weights, settings);
+  using ManipulatorNet = pinnpid::Mlp<double, 7, 64, 4, 4>;
+  using MsdNet = pinnpid::Mlp<double, 4, 32, 3, 2>;
+  using RuntimeNet = pinnpid::CapacityMlp<double>;
+  if (weights.layer_sizes == ManipulatorNet::layer_sizes()) {
+    return std::make_unique<ControllerImpl<ManipulatorNet, pinnpid::NoGainConstraint>>(weights, settings);
   }
-  throw py::value_error("no compiled controller for plant '" + weights.plant + "' (manipulator 7-64x4-4, msd 4-32x3-2)");
+  if (weights.layer_sizes == MsdNet::layer_sizes()) {
+    if (rh) return std::make_unique<ControllerImpl<MsdNet, pinnpid::MsdRouthHurwitz>>(weights, settings);
+    return std::make_unique<ControllerImpl<MsdNet, pinnpid::NoGainConstraint>>(weights, settings);
+  }
+  if (rh) return std::make_unique<ControllerImpl<RuntimeNet, pinnpid::MsdRouthHurwitz>>(weights, settings);
+  return std::make_unique<ControllerImpl<RuntimeNet, pinnpid::NoGainConstraint>>(weights, settings);
 }
 
 // (n,) -> one column; (n, k) -> k columns.
@@ -348,7 +359,8 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
 
 void bind_controller(py::module_& mod) {
   py::class_<ControllerHandle>(mod, "AdaptivePid",
-                               "The C++ AdaptivePid controller on a committed PINN (double precision).")
+                               "The C++ AdaptivePid controller on a PINN weight file (double precision; any model within n <= 8 "
+                               "states, m <= 4 inputs, hidden widths <= 128, <= 6 hidden layers).")
       .def(py::init([](const std::string& path, const py::dict& settings, const py::object& constraint) {
              return make_handle(path, settings, constraint.is_none() ? std::string() : py::cast<std::string>(constraint));
            }),
@@ -371,6 +383,8 @@ void bind_controller(py::module_& mod) {
       .def_property_readonly("parameter_count", &ControllerHandle::parameter_count)
       .def_property_readonly("gain_count", &ControllerHandle::gain_count)
       .def_property_readonly("horizon", &ControllerHandle::horizon)
+      .def_property_readonly("state_size", &ControllerHandle::state_size)
+      .def_property_readonly("input_size", &ControllerHandle::input_size)
       .def_property_readonly("integral_error", &ControllerHandle::integral_error)
       .def("reset", &ControllerHandle::reset)
       .def(

@@ -14,6 +14,7 @@
 
 #include "input_sequence_mpc.hpp"
 #include "pinnpid/adaptive_pid.hpp"
+#include "pinnpid/capacity_mlp.hpp"
 #include "pinnpid/mlp.hpp"
 #include "pinnpid/pinn_model.hpp"
 #include "pinnpid/realtime.hpp"
@@ -32,6 +33,8 @@ namespace {
 
 using ManipulatorNet = Mlp<double, 7, 64, 4, 4>;
 using MsdNet = Mlp<double, 4, 32, 3, 2>;
+// Any other weight file (another architecture) runs on the runtime-sized model.
+using RuntimeNet = CapacityMlp<double>;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 struct ControllerOutput {
@@ -76,13 +79,25 @@ Quadrature parse_quadrature(const std::string& name) {
 
 // AdaptivePid on a PINN; with `fixed` the fixed-gain PID (same law, gains never adapted): the
 // paper's gains, or --gains, or for "tuned" the scenario's grid-tuned gains.
+// The model at `path` as Net, refused unless it has the scenario plant's state and input sizes.
+template <class Net>
+PinnModel<Net> load_for(const std::string& path, const Scenario& sc) {
+  PinnModel<Net> model = load_pinn_model<Net>(path);
+  if (model.state_size() != sc.state_size() || model.input_size() != sc.input_size()) {
+    throw std::invalid_argument("model " + path + " has " + std::to_string(model.state_size()) + " states and " +
+                                std::to_string(model.input_size()) + " inputs; scenario " + sc.name + "'s plant has " +
+                                std::to_string(sc.state_size()) + " and " + std::to_string(sc.input_size()));
+  }
+  return model;
+}
+
 template <class Net, class Constraint>
 class AdaptiveLoop : public LoopController {
  public:
   using Controller = AdaptivePid<Net, 20, Constraint>;
 
   AdaptiveLoop(const std::string& path, const Scenario& sc, const RunOptions& options, bool fixed)
-      : model_(std::make_unique<PinnModel<Net>>(load_pinn_model<Net>(path))) {
+      : model_(std::make_unique<PinnModel<Net>>(load_for<Net>(path, sc))) {
     auto s = model_->default_settings();
     s.state_weight = sc.state_weight;
     s.terminal_weight = sc.state_weight;
@@ -185,9 +200,27 @@ class MpcLoop : public LoopController {
   std::unique_ptr<InputSequenceMpc<Model>> mpc_;
 };
 
-template <class Net>
-std::unique_ptr<Net> load_net(const std::string& path) {
-  return std::make_unique<Net>(load_pinn_model<Net>(path).net);
+// Whether the weight file at `path` has exactly FixedNet's layer sizes: then the compiled
+// fixed-size path runs, any other file within the capacity runs on RuntimeNet.
+template <class FixedNet>
+bool has_sizes_of(const std::string& path) {
+  return read_weight_file(path).layer_sizes == FixedNet::layer_sizes();
+}
+
+template <class FixedNet, class Constraint>
+std::unique_ptr<LoopController> adaptive_loop(const std::string& path, const Scenario& sc, const RunOptions& options,
+                                              bool fixed) {
+  if (has_sizes_of<FixedNet>(path)) return std::make_unique<AdaptiveLoop<FixedNet, Constraint>>(path, sc, options, fixed);
+  return std::make_unique<AdaptiveLoop<RuntimeNet, Constraint>>(path, sc, options, fixed);
+}
+
+template <class FixedNet>
+std::unique_ptr<LoopController> pinn_mpc_loop(const std::string& path, const Scenario& sc, const RunOptions& options) {
+  if (has_sizes_of<FixedNet>(path)) {
+    return std::make_unique<MpcLoop<FixedNet>>(std::make_unique<FixedNet>(load_for<FixedNet>(path, sc).net), sc, options);
+  }
+  return std::make_unique<MpcLoop<RuntimeNet>>(std::make_unique<RuntimeNet>(load_for<RuntimeNet>(path, sc).net), sc,
+                                               options);
 }
 
 std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOptions& options,
@@ -196,16 +229,11 @@ std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOpt
   const bool manipulator = sc.plant == PlantKind::kManipulator;
   if (name == "adaptive" || name == "fixed" || name == "tuned") {
     const bool fixed = name != "adaptive";
-    if (manipulator) return std::make_unique<AdaptiveLoop<ManipulatorNet, NoGainConstraint>>(path, sc, options, fixed);
-    if (sc.stability_constraint && !fixed) {
-      return std::make_unique<AdaptiveLoop<MsdNet, MsdRouthHurwitz>>(path, sc, options, fixed);
-    }
-    return std::make_unique<AdaptiveLoop<MsdNet, NoGainConstraint>>(path, sc, options, fixed);
+    if (manipulator) return adaptive_loop<ManipulatorNet, NoGainConstraint>(path, sc, options, fixed);
+    if (sc.stability_constraint && !fixed) return adaptive_loop<MsdNet, MsdRouthHurwitz>(path, sc, options, fixed);
+    return adaptive_loop<MsdNet, NoGainConstraint>(path, sc, options, fixed);
   }
-  if (name == "pinn-mpc") {
-    if (manipulator) return std::make_unique<MpcLoop<ManipulatorNet>>(load_net<ManipulatorNet>(path), sc, options);
-    return std::make_unique<MpcLoop<MsdNet>>(load_net<MsdNet>(path), sc, options);
-  }
+  if (name == "pinn-mpc") return manipulator ? pinn_mpc_loop<ManipulatorNet>(path, sc, options) : pinn_mpc_loop<MsdNet>(path, sc, options);
   if (name == "nominal-mpc") {
     if (manipulator) {
       using Flow = PlantFlow<TwoLinkManipulator<double>>;

@@ -18,6 +18,8 @@
 
 #include <Eigen/Core>
 
+#include "pinnpid/detail/model_sizes.hpp"
+
 namespace pinnpid::scenarios {
 
 struct InputSequenceMpcSettings {
@@ -44,11 +46,13 @@ template <class Model>
 class InputSequenceMpc {
  public:
   using Scalar = typename Model::Scalar;
-  static constexpr int N = Model::kOutputSize;
-  static constexpr int M = Model::kInputSize - 1 - N;
 
   InputSequenceMpc(const Model& model, InputSequenceMpcSettings settings)
-      : model_(&model), settings_(std::move(settings)), app_(IpoptApplicationFactory()) {
+      : model_(&model),
+        n_(pinnpid::detail::ModelSizes<Model>::states(model)),
+        m_(pinnpid::detail::ModelSizes<Model>::inputs(model)),
+        settings_(std::move(settings)),
+        app_(IpoptApplicationFactory()) {
     app_->Options()->SetStringValue("hessian_approximation", "limited-memory");
     app_->Options()->SetNumericValue("tol", settings_.tolerance);
     app_->Options()->SetIntegerValue("max_iter", settings_.max_iterations);
@@ -57,10 +61,10 @@ class InputSequenceMpc {
     app_->Options()->SetStringValue("mu_strategy", "adaptive");
     if (settings_.budget_us > 0.0) app_->Options()->SetNumericValue("max_cpu_time", 1e-6 * settings_.budget_us);
     if (app_->Initialize() != Ipopt::Solve_Succeeded) throw std::runtime_error("Ipopt failed to initialise");
-    const int count = settings_.horizon * M;
+    const int count = settings_.horizon * m_;
     inputs_.assign(static_cast<std::size_t>(count), 0.0);
     for (int j = 0; j < settings_.horizon; ++j) {
-      for (int i = 0; i < M; ++i) inputs_[static_cast<std::size_t>(j * M + i)] = 0.5 * (settings_.input_lower(i) + settings_.input_upper(i));
+      for (int i = 0; i < m_; ++i) inputs_[static_cast<std::size_t>(j * m_ + i)] = 0.5 * (settings_.input_lower(i) + settings_.input_upper(i));
     }
   }
 
@@ -68,7 +72,7 @@ class InputSequenceMpc {
   InputSequenceMpcResult step(const Eigen::VectorXd& x, const Eigen::MatrixXd& reference) {
     // Warm start: shift by one interval, repeat the last input.
     for (int j = 0; j + 1 < settings_.horizon; ++j) {
-      for (int i = 0; i < M; ++i) inputs_[static_cast<std::size_t>(j * M + i)] = inputs_[static_cast<std::size_t>((j + 1) * M + i)];
+      for (int i = 0; i < m_; ++i) inputs_[static_cast<std::size_t>(j * m_ + i)] = inputs_[static_cast<std::size_t>((j + 1) * m_ + i)];
     }
     return solve(x, reference);
   }
@@ -105,8 +109,8 @@ class InputSequenceMpc {
     bool finite = problem->has_solution;
     for (double v : problem->solution) finite = finite && std::isfinite(v);
     if (finite) inputs_ = problem->solution;  // else keep the shifted warm start
-    result.input.resize(M);
-    for (int i = 0; i < M; ++i) {
+    result.input.resize(m_);
+    for (int i = 0; i < m_; ++i) {
       const double v = inputs_[static_cast<std::size_t>(i)];
       result.input(i) = std::fmin(std::fmax(std::isfinite(v) ? v : 0.0, settings_.input_lower(i)), settings_.input_upper(i));
     }
@@ -119,8 +123,8 @@ class InputSequenceMpc {
   // The (P3) cost of an input sequence (horizon * m values, input j at [j m, (j+1) m)), and its
   // gradient by the adjoint sweep when `gradient` is not null.
   double cost(const double* u, double* gradient) {
-    typename Model::Input z;
-    typename Model::Output y;
+    typename Model::Input z(1 + n_ + m_);
+    typename Model::Output y(n_);
     const int T = settings_.horizon;
     states_.resize(static_cast<std::size_t>(T + 1));
     jacobians_.resize(static_cast<std::size_t>(T));
@@ -128,8 +132,8 @@ class InputSequenceMpc {
     double c = 0.0;
     for (int j = 0; j < T; ++j) {
       z(0) = Scalar(settings_.dt);
-      z.template segment<N>(1) = states_[static_cast<std::size_t>(j)];
-      for (int i = 0; i < M; ++i) z(1 + N + i) = Scalar(u[j * M + i]);
+      z.segment(1, n_) = states_[static_cast<std::size_t>(j)];
+      for (int i = 0; i < m_; ++i) z(1 + n_ + i) = Scalar(u[j * m_ + i]);
       if (gradient) {
         model_->forward_and_jacobian(z, y, jacobians_[static_cast<std::size_t>(j)], workspace_);
       } else {
@@ -138,7 +142,7 @@ class InputSequenceMpc {
       states_[static_cast<std::size_t>(j) + 1] = y;
       const Eigen::VectorXd e = reference_.col(j) - states_[static_cast<std::size_t>(j)].template cast<double>();
       c += 0.5 * settings_.dt * e.dot(settings_.state_weight.cwiseProduct(e));
-      for (int i = 0; i < M; ++i) c += 0.5 * settings_.dt * settings_.input_weight(i) * u[j * M + i] * u[j * M + i];
+      for (int i = 0; i < m_; ++i) c += 0.5 * settings_.dt * settings_.input_weight(i) * u[j * m_ + i] * u[j * m_ + i];
     }
     const Eigen::VectorXd e_end = reference_.col(T) - states_[static_cast<std::size_t>(T)].template cast<double>();
     c += 0.5 * e_end.dot(settings_.terminal_weight.cwiseProduct(e_end));
@@ -146,10 +150,10 @@ class InputSequenceMpc {
       Eigen::VectorXd gx = -settings_.terminal_weight.cwiseProduct(e_end);
       for (int j = T - 1; j >= 0; --j) {
         const auto& J = jacobians_[static_cast<std::size_t>(j)];
-        const Eigen::MatrixXd A = J.template block<N, N>(0, 1).template cast<double>();
-        const Eigen::MatrixXd B = J.template block<N, M>(0, 1 + N).template cast<double>();
+        const Eigen::MatrixXd A = J.block(0, 1, n_, n_).template cast<double>();
+        const Eigen::MatrixXd B = J.block(0, 1 + n_, n_, m_).template cast<double>();
         const Eigen::VectorXd gu = B.transpose() * gx;
-        for (int i = 0; i < M; ++i) gradient[j * M + i] = gu(i) + settings_.dt * settings_.input_weight(i) * u[j * M + i];
+        for (int i = 0; i < m_; ++i) gradient[j * m_ + i] = gu(i) + settings_.dt * settings_.input_weight(i) * u[j * m_ + i];
         const Eigen::VectorXd e = reference_.col(j) - states_[static_cast<std::size_t>(j)].template cast<double>();
         gx = A.transpose() * gx - settings_.dt * settings_.state_weight.cwiseProduct(e);
       }
@@ -167,7 +171,7 @@ class InputSequenceMpc {
 
     bool get_nlp_info(Ipopt::Index& n, Ipopt::Index& m, Ipopt::Index& nnz_jac_g, Ipopt::Index& nnz_h_lag,
                       IndexStyleEnum& index_style) override {
-      n = mpc_.settings_.horizon * M;
+      n = mpc_.settings_.horizon * mpc_.m_;
       m = 0;
       nnz_jac_g = 0;
       nnz_h_lag = 0;
@@ -177,8 +181,8 @@ class InputSequenceMpc {
     bool get_bounds_info(Ipopt::Index n, Ipopt::Number* x_l, Ipopt::Number* x_u, Ipopt::Index, Ipopt::Number*,
                          Ipopt::Number*) override {
       for (Ipopt::Index k = 0; k < n; ++k) {
-        x_l[k] = mpc_.settings_.input_lower(k % M);
-        x_u[k] = mpc_.settings_.input_upper(k % M);
+        x_l[k] = mpc_.settings_.input_lower(k % mpc_.m_);
+        x_u[k] = mpc_.settings_.input_upper(k % mpc_.m_);
       }
       return true;
     }
@@ -218,6 +222,7 @@ class InputSequenceMpc {
   };
 
   const Model* model_;
+  int n_, m_;  // state and input sizes
   InputSequenceMpcSettings settings_;
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app_;
   std::vector<double> inputs_;

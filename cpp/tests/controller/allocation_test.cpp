@@ -1,5 +1,5 @@
 // Zero heap allocations in AdaptivePid::step() after construction (and in reset() and cost()),
-// for both committed models, double and float, every gain schedule, with and without the
+// for both committed models, double and float, and both on the runtime-sized CapacityMlp, every gain schedule, with and without the
 // barrier, timed and deterministic, with and without the state estimator, with the PID block's
 // setpoint weights, derivative filter, angle wrap-around, feed-forward, external gains and manual mode, including every fallback
 // path. Counted by
@@ -13,6 +13,7 @@
 #include <memory>
 
 #include "controller_test_support.hpp"
+#include "pinnpid/capacity_mlp.hpp"
 
 namespace {
 
@@ -28,8 +29,11 @@ void run_steps(Controller& controller, typename Controller::State x, typename Co
   using State = typename Controller::State;
   using Scalar = typename Controller::Scalar;
   const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
-  Eigen::Matrix<Scalar, Controller::kStateSize, Controller::kMaxHorizon + 1> reference;
-  reference.colwise() = State::Zero();
+  // Fixed capacity, also for the runtime-sized controller: no heap.
+  pinnpid::detail::CapacityMatrix<Scalar, Controller::kStateSize, Controller::kMaxHorizon + 1, Controller::kMaxStateSize,
+                                  Controller::kMaxHorizon + 1>
+      reference(controller.state_size(), Controller::kMaxHorizon + 1);
+  reference.setZero();
   for (int k = 0; k < 24; ++k) {
     if (k == 12) reference.colwise() = target;
     State measured = x;
@@ -38,8 +42,8 @@ void run_steps(Controller& controller, typename Controller::State x, typename Co
     auto window = reference;
     if (k == 15) window(0, 3) = std::numeric_limits<Scalar>::infinity();  // broken reference
     if (pid_block) {
-      if (k == 3) controller.set_feedforward(Controller::InputVector::Constant(Scalar(0.05)));
-      if (k == 10) controller.set_manual(Controller::InputVector::Constant(Scalar(0.1)));
+      if (k == 3) controller.set_feedforward(Controller::InputVector::Constant(controller.input_size(), Scalar(0.05)));
+      if (k == 10) controller.set_manual(Controller::InputVector::Constant(controller.input_size(), Scalar(0.1)));
       if (k == 13) controller.set_automatic();
       if (k == 18) controller.set_gains(controller.settings().gain_upper, true);
     }
@@ -104,7 +108,19 @@ void msd_case(const char* what) {
       model, pinnpid_test::msd_settings(model), State(-0.7, 0.0), State(0.3, 0.0), what);
 }
 
+// The runtime-sized model (CapacityMlp) on the committed files.
+void capacity_cases() {
+  using Net = pinnpid::CapacityMlp<double>;
+  const auto arm = pinnpid::load_pinn_model<Net>(pinnpid_test::model_path("manipulator.pinn"));
+  expect_allocation_free(arm, pinnpid_test::manipulator_settings(arm), Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0),
+                         Eigen::Vector4d(1.0, 0.0, 0.0, 0.0), "manipulator runtime-sized");
+  const auto msd = pinnpid::load_pinn_model<Net>(pinnpid_test::model_path("msd.pinn"));
+  expect_allocation_free<decltype(msd), decltype(pinnpid_test::msd_settings(msd)), pinnpid::MsdRouthHurwitz>(
+      msd, pinnpid_test::msd_settings(msd), Eigen::Vector2d(-0.7, 0.0), Eigen::Vector2d(0.3, 0.0), "msd runtime-sized");
+}
+
 TEST(AdaptivePidAllocation, ManipulatorDoubleStepIsHeapFree) { manipulator_case<double>("manipulator double"); }
+TEST(AdaptivePidAllocation, RuntimeSizedModelStepIsHeapFree) { capacity_cases(); }
 TEST(AdaptivePidAllocation, ManipulatorFloatStepIsHeapFree) { manipulator_case<float>("manipulator float"); }
 TEST(AdaptivePidAllocation, MsdDoubleStepIsHeapFree) { msd_case<double>("msd double"); }
 TEST(AdaptivePidAllocation, MsdFloatStepIsHeapFree) { msd_case<float>("msd float"); }

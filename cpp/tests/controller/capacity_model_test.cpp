@@ -94,7 +94,8 @@ TEST(CapacityMlp, EvaluatesTheMsdModelAsTheFixedSizeMlp) {
 // below 2e-15 for 10 steps, then 2e-8 at a step where such an entry appears, up to 5e-7; on
 // the manipulator from this start, 0.23 at the second step (the per-step schedule's late gain
 // vectors, whose gradient entries are smallest), while the cost and gradient agree to 1e-14
-// entry by entry.
+// entry by entry. The fixed-size path alone is as sensitive there: two fixed-size controllers,
+// one given the state times (1 + 1e-15), differ by 0.12 in their parameters after one step.
 template <class FixedNet, class Constraint = pinnpid::NoGainConstraint, class SetWeights>
 void expect_same_problem(const std::string& file, SetWeights set_weights) {
   const auto fixed_model = pinnpid::load_pinn_model<FixedNet>(pinnpid_test::model_path(file));
