@@ -20,10 +20,10 @@ def build_parser() -> argparse.ArgumentParser:
     for f in dataclasses.fields(TrainConfig):
         if f.name == "extra":
             continue
-        flag = "--" + f.name.replace("_", "-")
+        flags = ["--" + f.name.replace("_", "-")] + (["--plant"] if f.name == "system" else [])
         required = f.default is dataclasses.MISSING
         kind = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
-        parser.add_argument(flag, dest=f.name, type=kind, required=required,
+        parser.add_argument(*flags, dest=f.name, type=kind, required=required,
                             default=None if required else f.default,
                             help=None if required else f"default: {f.default!r}")
     parser.add_argument("--resume", action="store_true", help="continue from the run directory's checkpoint")

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field
 
 @dataclass
 class TrainConfig:
-    system: str                      # "msd" or "manipulator"
+    system: str                      # "msd", "manipulator" or a user's plant "FILE.py:NAME" (--plant)
     out: str                         # weight file to write (report goes beside it as .json)
     run_dir: str = ""                # checkpoints and logs; default: <out without suffix>.run/
     seed: int = 0
@@ -21,10 +21,20 @@ class TrainConfig:
     # Data (paper: N_data 2e4, N_phys 1e5, LHS, data regenerated once mid-training).
     n_data: int = 20000
     n_phys: int = 100000
+    # Measured intervals (.npz with t, x0, u, x; measured.py): D_data comes from them instead of the
+    # plant's simulation (n_data and regenerate_every then do not apply), 10 % held out for
+    # model selection; the physics loss keeps the plant's nominal dynamics (none for a data-only Plant).
+    data: str = ""
     regenerate_every: int = 0        # iterations between new D_data / D_phys draws; 0 = never
     fresh_phys_batch: int = 4096     # Adam: fresh uniform collocation points per step (0 = use the LHS pool)
     data_batch: int = 4096           # Adam: data rows per step (0 = all)
     lam: float = 1.0                 # L = L_data + lam * L_phys
+    # lam with measured data (--data), whose plant the nominal physics may get wrong: low enough
+    # for the data to win where they contradict it. Measured on the test oven with a 30 % gain
+    # and 50 % loss error (python/tests/test_user_plant.py): one-interval MAE on fresh real
+    # transitions 0.44 / 0.55 x the nominal model's at lam 1, 0.31 / 0.31 at 0.1, 0.63 / 0.18 at
+    # 0.01, 0.54 / 0.17 with data alone.
+    lam_measured: float = 0.1
     loss_weighting: str = "scaled"   # "scaled": residuals divided by the output scale; "none": the paper's
     # Optimisers (paper: L-BFGS only, 8e5 iterations for the manipulator).
     adam_iters: int = 20000

@@ -2,7 +2,8 @@
 
 D_data rows z = [t, x0, u] are labelled with x(t) by `pinnpid.simulate_zoh_batch`, the same
 BDF integrator (with the manipulator's stick/slip friction handled by root finding) that the
-C++ tests and closed-loop experiments use. Nothing here re-implements the plant.
+C++ tests and closed-loop experiments use. Nothing here re-implements the plant. A user's
+`Plant` (plant.py) is labelled by integrating its own nominal dynamics instead.
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 
 import pinnpid
 
+from .plant import Plant
 from .sampling import SampleBox, latin_hypercube
 
 
@@ -31,7 +33,9 @@ class Trajectory:
 
 
 def label(plant, z: np.ndarray, rtol: float = 1e-10, atol: float = 1e-12) -> np.ndarray:
-    """x(t) for every row z = [t, x0, u], from CVODE."""
+    """x(t) for every row z = [t, x0, u], from CVODE (a user's Plant: from its dynamics)."""
+    if isinstance(plant, Plant):
+        return plant.label(z)
     n = plant.state_size
     return pinnpid.simulate_zoh_batch(plant, np.ascontiguousarray(z[:, 1:1 + n]),
                                       np.ascontiguousarray(z[:, 1 + n:]),
@@ -52,7 +56,8 @@ def simulate_trajectory(plant, x0: np.ndarray, inputs: np.ndarray, dt: float,
     starts, states = [], []
     for u in np.atleast_2d(inputs):
         starts.append(x.copy())
-        xs = pinnpid.simulate_zoh(plant, x, np.asarray(u, dtype=np.float64), times)
+        u = np.asarray(u, dtype=np.float64)
+        xs = plant.simulate_zoh(x, u, times) if isinstance(plant, Plant) else pinnpid.simulate_zoh(plant, x, u, times)
         states.append(xs)
         x = xs[-1]
     return Trajectory(x_start=np.array(starts), inputs=np.atleast_2d(inputs).astype(np.float64),

@@ -14,6 +14,7 @@ import torch
 import pinnpid
 
 from .model import PinnMlp
+from .plant import Plant
 from .validate import evaluate_model_file
 from .weight_file import MlpWeights, TestSample, write_weight_file
 
@@ -47,12 +48,35 @@ def to_weights(model: PinnMlp, trainer, description: str) -> MlpWeights:
         input_offset=model.input_offset.double().numpy().copy(), input_scale=model.input_scale.double().numpy().copy(),
         output_offset=model.output_offset.double().numpy().copy(),
         output_scale=model.output_scale.double().numpy().copy(),
-        output_form=model.arch.output_form, plant=trainer.cfg.system, dt=trainer.cfg.dt, t_max=trainer.cfg.t_max,
+        output_form=model.arch.output_form, plant=trainer.plant_name, dt=trainer.cfg.dt, t_max=trainer.cfg.t_max,
         state_lower=box.state_lower.copy(), state_upper=box.state_upper.copy(),
         input_lower=box.input_lower.copy(), input_upper=box.input_upper.copy(),
         trained_scalar=trainer.cfg.dtype, description=description)
     weights.test_vector = torch_test_vector(model, test_vector_inputs(box, trainer.cfg.dt, 8, trainer.cfg.seed + 31))
     return weights
+
+
+def validation_of(trainer, path: Path) -> dict:
+    """The validation tool's cases for a built-in plant; for a user's Plant with dynamics, the
+    C++ MLP against the integrated nominal dynamics at 500 random intervals of the box."""
+    if not isinstance(trainer.plant, Plant) and trainer.measured_held_out is None:
+        return evaluate_model_file(path)
+    net = pinnpid.Mlp.load(str(path))
+    width = trainer.box.state_upper - trainer.box.state_lower
+    result = {}
+    if trainer.measured_held_out is not None:
+        z, x = trainer.measured_held_out
+        error = np.abs(net.forward(z) - x).mean(axis=0)
+        result["held_out_measured"] = {"count": int(z.shape[0]), "mae": error.tolist(),
+                                       "mae_of_box_width": (error / width).tolist()}
+    if isinstance(trainer.plant, Plant) and trainer.plant.dynamics is not None:
+        # Against the *nominal* dynamics: with measured data that contradict them, a gap here is expected.
+        z = test_vector_inputs(trainer.box, trainer.cfg.dt, 500, trainer.cfg.seed + 53)
+        z[:, 0] = trainer.cfg.dt
+        error = np.abs(net.forward(z) - trainer.plant.label(z)).mean(axis=0)
+        result["random_intervals"] = {"count": 500, "reference": "nominal dynamics", "mae": error.tolist(),
+                                      "mae_of_box_width": (error / width).tolist()}
+    return result
 
 
 def git_revision() -> str:
@@ -68,7 +92,7 @@ def export_model(trainer) -> Path:
     best = copy.deepcopy(trainer.model)
     best.load_state_dict(trainer.best_state)
     p = trainer.progress
-    desc = (f"pinnpid PINN of {cfg.system}, {cfg.output_form}, trained {cfg.dtype}, "
+    desc = (f"pinnpid PINN of {trainer.plant_name}, {cfg.output_form}, trained {cfg.dtype}, "
             f"{p.total_iterations} iterations, best at {p.best_iteration}")
     weights = to_weights(best, trainer, desc)
     out = Path(cfg.out)
@@ -91,7 +115,7 @@ def export_model(trainer) -> Path:
         "best_selection_metric": p.best_metric,
         "git_revision": git_revision(),
         "python": platform.python_version(),
-        "validation": evaluate_model_file(out),
+        "validation": validation_of(trainer, out),
         "history": p.history,
     }
     report_path = out.with_suffix(".json")

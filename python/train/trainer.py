@@ -14,7 +14,7 @@ import math
 import os
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,8 @@ from . import metrics, sampling
 from .config import PAPER_ARCHITECTURE, TrainConfig
 from .model import INITIAL_STATE_RESIDUAL, Architecture, PinnMlp, Scaling
 from .physics import torch_dynamics
+from .measured import load_intervals
+from .plant import Plant, load_plant
 
 
 def physics_residual(f, z: torch.Tensor, y: torch.Tensor, dy_dt: torch.Tensor, n: int) -> torch.Tensor:
@@ -44,11 +46,12 @@ def parameter_digest(model: torch.nn.Module) -> str:
 
 
 def make_plant(system: str):
+    """A built-in plant by name, or a user's Plant from "FILE.py:NAME"."""
     if system == "msd":
         return pinnpid.MassSpringDamper()
     if system == "manipulator":
         return pinnpid.TwoLinkManipulator()
-    raise ValueError(f"unknown system {system!r} (expected 'msd' or 'manipulator')")
+    return load_plant(system)
 
 
 @dataclass
@@ -79,25 +82,45 @@ class Trainer:
         torch.use_deterministic_algorithms(True, warn_only=True)
         self.dtype = {"float64": torch.float64, "float32": torch.float32}[cfg.dtype]
 
+        self.plant = make_plant(cfg.system)
+        if isinstance(self.plant, Plant):
+            # The plant's own interval; the trained range keeps the configured ratio t_max / dt.
+            cfg = self.cfg = replace(cfg, dt=self.plant.dt, t_max=self.plant.dt * cfg.t_max / cfg.dt)
+        self.plant_name = self.plant.name
         self.out = Path(cfg.out)
         self.run_dir = Path(cfg.run_dir) if cfg.run_dir else self.out.with_suffix(".run")
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
 
-        self.plant = make_plant(cfg.system)
-        self.f = torch_dynamics(self.plant)
-        lo, hi = self.plant.state_box
-        ulo, uhi = self.plant.input_box
+        user = isinstance(self.plant, Plant)
+        if user and self.plant.dynamics is None and not cfg.data:
+            raise ValueError(f"plant {self.plant.name!r} has no dynamics: give measured data (--data FILE.npz)")
+        # No physics loss for a data-only user plant (dynamics None).
+        self.f = self.plant.dynamics if user else torch_dynamics(self.plant)
+        lo, hi = self.plant.state_bounds if user else self.plant.state_box
+        ulo, uhi = self.plant.input_bounds if user else self.plant.input_box
         self.box = sampling.SampleBox(cfg.t_max, lo, hi, ulo, uhi)
         self.n = self.plant.state_size
-        hidden, layers = PAPER_ARCHITECTURE[cfg.system]
+        hidden, layers = (self.plant.hidden, self.plant.layers) if user else PAPER_ARCHITECTURE[cfg.system]
         self.arch = Architecture(1 + self.n + self.plant.input_size, cfg.hidden or hidden,
                                  cfg.layers or layers, self.n, cfg.output_form)
 
         self.progress = Progress()
         self.rng = np.random.default_rng([cfg.seed, self.rank])
-        self.validation = data_mod.validation_trajectories(
-            self.plant, self.box, cfg.dt, cfg.validation_trajectories, cfg.validation_intervals,
-            seed=cfg.seed + 7919)
+        # Model selection: on held-out measured intervals where there are measured data (the
+        # nominal model may be wrong), else on simulated trajectories of the plant.
+        self.measured_train = self.measured_held_out = None
+        self.validation = []
+        if cfg.data:
+            z, x = load_intervals(cfg.data, self.n, self.plant.input_size, cfg.t_max).rows()
+            held = np.random.default_rng(cfg.seed + 7919).random(z.shape[0]) < 0.1
+            if held.all() or not held.any():
+                held = np.arange(z.shape[0]) % 10 == 9
+            self.measured_train = (z[~held], x[~held])
+            self.measured_held_out = (z[held], x[held])
+        else:
+            self.validation = data_mod.validation_trajectories(
+                self.plant, self.box, cfg.dt, cfg.validation_trajectories, cfg.validation_intervals,
+                seed=cfg.seed + 7919)
         state = None
         if resume and self.checkpoint_path.exists():
             state = torch.load(self.checkpoint_path, weights_only=False)
@@ -137,7 +160,10 @@ class Trainer:
 
     def _draw(self, generation: int):
         seed = self.cfg.seed * 1000 + generation
-        z, x = data_mod.make_data_set(self.plant, self.box, self.cfg.n_data, seed)
+        if self.measured_train is not None:
+            z, x = self.measured_train
+        else:
+            z, x = data_mod.make_data_set(self.plant, self.box, self.cfg.n_data, seed)
         pool = sampling.latin_hypercube(self.box, self.cfg.n_phys, seed + 500)
         return z, x, pool
 
@@ -161,9 +187,13 @@ class Trainer:
         y, dy = self.ddp(torch.cat([z_data, z_phys]), with_time_derivative=True)
         data_res = (y[:nd] - x_data) * self.data_weight
         l_data = (data_res * data_res).sum(dim=1).mean()
-        phys_res = physics_residual(self.f, z_phys, y[nd:], dy[nd:], self.n) * self.phys_weight
-        l_phys = (phys_res * phys_res).sum(dim=1).mean()
-        return l_data + self.cfg.lam * l_phys, l_data, l_phys
+        if self.f is None:
+            l_phys = torch.zeros((), dtype=self.dtype, device=self.device)
+        else:
+            phys_res = physics_residual(self.f, z_phys, y[nd:], dy[nd:], self.n) * self.phys_weight
+            l_phys = (phys_res * phys_res).sum(dim=1).mean()
+        lam = self.cfg.lam_measured if self.cfg.data else self.cfg.lam
+        return l_data + lam * l_phys, l_data, l_phys
 
     def _adam_batch(self):
         cfg = self.cfg
@@ -205,11 +235,16 @@ class Trainer:
         return predict
 
     def validate(self) -> dict:
+        # Model selection on the controlled coordinates (a built-in plant's positions; a Plant's
+        # `controlled`), never on the test set.
+        selected = list(self.plant.controlled) if isinstance(self.plant, Plant) else list(range(self.n // 2))
+        if self.measured_held_out is not None:
+            z, x = self.measured_held_out
+            mae = np.mean(np.abs(self.predictor()(z) - x), axis=0)
+            return {"held_out_mae": mae.tolist(), "selection_metric": float(np.sum(mae[selected]))}
         summary = metrics.summarize(self.predictor(), self.validation)
-        positions = self.n // 2
-        # Model selection on the held-out trajectories' position errors (never the test set).
-        summary["selection_metric"] = float(np.sum(summary["per_interval_mae"][:positions])
-                                            + np.sum(summary["self_loop_mae"][:positions]))
+        summary["selection_metric"] = float(np.sum(np.asarray(summary["per_interval_mae"])[selected])
+                                            + np.sum(np.asarray(summary["self_loop_mae"])[selected]))
         return summary
 
     def _checkpoint(self) -> None:
