@@ -43,7 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         trainer.run(progress_bar=not args.no_progress and sys.stderr.isatty())
         if trainer.rank == 0:
             report = export_model(trainer)
-            print(f"wrote {cfg.out} and {report}")
-    finally:
-        trainer.close()
+            print(f"wrote {trainer.cfg.out} and {report}")
+    except BaseException:
+        trainer.close(synchronize=False)
+        raise
+    trainer.close()
     return 0

@@ -150,12 +150,18 @@ class Trainer:
         self.data_weight = torch.as_tensor(dw, dtype=self.dtype, device=self.device)
 
     # --- data ------------------------------------------------------------------------------
-    def close(self) -> None:
+    def close(self, synchronize: bool = True) -> None:
         """Ends a distributed run's process group. A rank that exits with the group still up
         leaves gloo's threads to static destruction, which can abort the process ("terminate
-        called without an active exception": seen once in ten two-rank test runs on a loaded
-        machine)."""
+        called without an active exception": seen in 2 of ~20 two-rank test runs on a loaded
+        machine). With `synchronize` (a run that ended normally) the ranks first meet at a
+        barrier, so that no rank tears its connections down while rank 0 is still exporting
+        (the second abort came with destroy_process_group alone; torch documents destroying the
+        group once no rank communicates any more). After an error the barrier could hang, so it
+        is skipped."""
         if self.distributed and dist.is_initialized():
+            if synchronize:
+                dist.barrier()
             dist.destroy_process_group()
 
     def _draw(self, generation: int):
