@@ -14,11 +14,12 @@
 // no I/O, bounded time (at most max_iterations iterations of fixed cost, and the time budget).
 // Everything is sized at construction by the template parameters:
 //   Model       a model with the interface of Mlp (Scalar, kInputSize = 1 + n + m,
-//               kOutputSize = n; or CapacityMlp's runtime sizes within a capacity, with
-//               which kStateSize and kInputSize are Eigen::Dynamic and state_size(),
-//               input_size() the sizes,
 //               kOutputSize = n, Input, Output, Jacobian, Workspace, forward(z, y, ws),
-//               forward_and_jacobian(z, y, J, ws)), input z = [t, x, u].
+//               forward_and_jacobian(z, y, J, ws)), input z = [t, x, u]; or one with
+//               runtime sizes inside a capacity, as CapacityMlp (kOutputSize = Eigen::Dynamic,
+//               kMaxStates, kMaxInputs, state_size(), control_input_size()): then kStateSize
+//               and kInputSize are Eigen::Dynamic, state_size() and input_size() the sizes,
+//               and every buffer has the capacity's size.
 //   MaxHorizon  the largest horizon the controller can be configured with.
 //   Constraint  a gain constraint (gain_constraint.hpp), NoGainConstraint by default.
 //
