@@ -114,9 +114,11 @@ void capacity_cases() {
   const auto arm = pinnpid::load_pinn_model<Net>(pinnpid_test::model_path("manipulator.pinn"));
   expect_allocation_free(arm, pinnpid_test::manipulator_settings(arm), Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0),
                          Eigen::Vector4d(1.0, 0.0, 0.0, 0.0), "manipulator runtime-sized");
+  // The same controller type on the MSD (one instantiation: each costs ~15 s of compile time at
+  // -O3 and more under the sanitizers; the barrier on runtime sizes is in capacity_model_test).
   const auto msd = pinnpid::load_pinn_model<Net>(pinnpid_test::model_path("msd.pinn"));
-  expect_allocation_free<decltype(msd), decltype(pinnpid_test::msd_settings(msd)), pinnpid::MsdRouthHurwitz>(
-      msd, pinnpid_test::msd_settings(msd), Eigen::Vector2d(-0.7, 0.0), Eigen::Vector2d(0.3, 0.0), "msd runtime-sized");
+  expect_allocation_free(msd, pinnpid_test::msd_settings(msd), Eigen::Vector2d(-0.7, 0.0), Eigen::Vector2d(0.3, 0.0),
+                         "msd runtime-sized");
 }
 
 TEST(AdaptivePidAllocation, ManipulatorDoubleStepIsHeapFree) { manipulator_case<double>("manipulator double"); }
