@@ -101,17 +101,20 @@ void expect_same_problem(const std::string& file, SetWeights set_weights) {
   const auto fixed_model = pinnpid::load_pinn_model<FixedNet>(pinnpid_test::model_path(file));
   const auto runtime_model = pinnpid::load_pinn_model<CapacityNet>(pinnpid_test::model_path(file));
   const pinnpid::MlpWeights weights = committed(file);
+  const auto settings_of = [&](const auto& model) {
+    auto s = model.default_settings();
+    set_weights(s);
+    s.deterministic = true;
+    return s;
+  };
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   double worst_cost = 0.0, worst_gradient = 0.0;
   for (pinnpid::GainSchedule schedule :
        {pinnpid::GainSchedule::kHeld, pinnpid::GainSchedule::kPerStep, pinnpid::GainSchedule::kOneStepAhead}) {
-    auto fixed_settings = fixed_model.default_settings();
-    auto runtime_settings = runtime_model.default_settings();
-    set_weights(fixed_settings);
-    set_weights(runtime_settings);
+    auto fixed_settings = settings_of(fixed_model);
+    auto runtime_settings = settings_of(runtime_model);
     fixed_settings.gain_schedule = runtime_settings.gain_schedule = schedule;
-    fixed_settings.deterministic = runtime_settings.deterministic = true;
     using Fixed = pinnpid::AdaptivePid<FixedNet, 20, Constraint>;
     Fixed fixed(fixed_model.net, fixed_settings);
     auto runtime =
@@ -147,11 +150,8 @@ void expect_same_problem(const std::string& file, SetWeights set_weights) {
   EXPECT_LE(worst_cost, 1e-12);
   EXPECT_LE(worst_gradient, 1e-12);
 
-  auto fixed_settings = fixed_model.default_settings();
-  auto runtime_settings = runtime_model.default_settings();
-  set_weights(fixed_settings);
-  set_weights(runtime_settings);
-  fixed_settings.deterministic = runtime_settings.deterministic = true;
+  auto fixed_settings = settings_of(fixed_model);
+  auto runtime_settings = settings_of(runtime_model);
   fixed_settings.max_iterations = runtime_settings.max_iterations = 100;
   using Fixed = pinnpid::AdaptivePid<FixedNet, 20, Constraint>;
   Fixed fixed(fixed_model.net, fixed_settings);
