@@ -14,7 +14,6 @@ import torch
 import pinnpid
 
 from .model import PinnMlp
-from .plant import Plant
 from .validate import evaluate_model_file
 from .weight_file import MlpWeights, TestSample, write_weight_file
 
@@ -59,7 +58,7 @@ def to_weights(model: PinnMlp, trainer, description: str) -> MlpWeights:
 def validation_of(trainer, path: Path) -> dict:
     """The validation tool's cases for a built-in plant; for a user's Plant with dynamics, the
     C++ MLP against the integrated nominal dynamics at 500 random intervals of the box."""
-    if not isinstance(trainer.plant, Plant) and trainer.measured_held_out is None:
+    if not trainer.user_plant and trainer.measured_held_out is None:
         return evaluate_model_file(path)
     net = pinnpid.Mlp.load(str(path))
     width = trainer.box.state_upper - trainer.box.state_lower
@@ -69,7 +68,7 @@ def validation_of(trainer, path: Path) -> dict:
         error = np.abs(net.forward(z) - x).mean(axis=0)
         result["held_out_measured"] = {"count": int(z.shape[0]), "mae": error.tolist(),
                                        "mae_of_box_width": (error / width).tolist()}
-    if isinstance(trainer.plant, Plant) and trainer.plant.dynamics is not None:
+    if trainer.user_plant and trainer.plant.dynamics is not None:
         # Against the *nominal* dynamics: with measured data that contradict them, a gap here is expected.
         z = test_vector_inputs(trainer.box, trainer.cfg.dt, 500, trainer.cfg.seed + 53)
         z[:, 0] = trainer.cfg.dt

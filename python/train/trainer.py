@@ -83,7 +83,8 @@ class Trainer:
         self.dtype = {"float64": torch.float64, "float32": torch.float32}[cfg.dtype]
 
         self.plant = make_plant(cfg.system)
-        if isinstance(self.plant, Plant):
+        self.user_plant = isinstance(self.plant, Plant)
+        if self.user_plant:
             # The plant's own interval; the trained range keeps the configured ratio t_max / dt.
             cfg = self.cfg = replace(cfg, dt=self.plant.dt, t_max=self.plant.dt * cfg.t_max / cfg.dt)
         self.plant_name = self.plant.name
@@ -91,7 +92,7 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir) if cfg.run_dir else self.out.with_suffix(".run")
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
 
-        user = isinstance(self.plant, Plant)
+        user = self.user_plant
         if user and self.plant.dynamics is None and not cfg.data:
             raise ValueError(f"plant {self.plant.name!r} has no dynamics: give measured data (--data FILE.npz)")
         # No physics loss for a data-only user plant (dynamics None).
@@ -101,6 +102,9 @@ class Trainer:
         self.box = sampling.SampleBox(cfg.t_max, lo, hi, ulo, uhi)
         self.n = self.plant.state_size
         hidden, layers = (self.plant.hidden, self.plant.layers) if user else PAPER_ARCHITECTURE[cfg.system]
+        # Model selection on the controlled coordinates (a built-in plant's positions; a Plant's
+        # `controlled`), never on the test set.
+        self.selected = list(self.plant.controlled) if user else list(range(self.n // 2))
         self.arch = Architecture(1 + self.n + self.plant.input_size, cfg.hidden or hidden,
                                  cfg.layers or layers, self.n, cfg.output_form)
 
@@ -241,16 +245,13 @@ class Trainer:
         return predict
 
     def validate(self) -> dict:
-        # Model selection on the controlled coordinates (a built-in plant's positions; a Plant's
-        # `controlled`), never on the test set.
-        selected = list(self.plant.controlled) if isinstance(self.plant, Plant) else list(range(self.n // 2))
         if self.measured_held_out is not None:
             z, x = self.measured_held_out
             mae = np.mean(np.abs(self.predictor()(z) - x), axis=0)
-            return {"held_out_mae": mae.tolist(), "selection_metric": float(np.sum(mae[selected]))}
+            return {"held_out_mae": mae.tolist(), "selection_metric": float(np.sum(mae[self.selected]))}
         summary = metrics.summarize(self.predictor(), self.validation)
-        summary["selection_metric"] = float(np.sum(np.asarray(summary["per_interval_mae"])[selected])
-                                            + np.sum(np.asarray(summary["self_loop_mae"])[selected]))
+        summary["selection_metric"] = float(np.sum(np.asarray(summary["per_interval_mae"])[self.selected])
+                                            + np.sum(np.asarray(summary["self_loop_mae"])[self.selected]))
         return summary
 
     def _checkpoint(self) -> None:

@@ -77,12 +77,11 @@ Quadrature parse_quadrature(const std::string& name) {
   throw std::invalid_argument("unknown quadrature '" + name + "' (trapezoid, simpson)");
 }
 
-// AdaptivePid on a PINN; with `fixed` the fixed-gain PID (same law, gains never adapted): the
-// paper's gains, or --gains, or for "tuned" the scenario's grid-tuned gains.
-// The model at `path` as Net, refused unless it has the scenario plant's state and input sizes.
+// The weights read from `path` as Net, refused unless they have the scenario plant's state and
+// input sizes.
 template <class Net>
-PinnModel<Net> load_for(const std::string& path, const Scenario& sc) {
-  PinnModel<Net> model = load_pinn_model<Net>(path);
+PinnModel<Net> load_for(const MlpWeights& weights, const std::string& path, const Scenario& sc) {
+  PinnModel<Net> model = weight_file_detail::with_path(path, [&] { return PinnModel<Net>::from_weights(weights); });
   if (model.state_size() != sc.state_size() || model.input_size() != sc.input_size()) {
     throw std::invalid_argument("model " + path + " has " + std::to_string(model.state_size()) + " states and " +
                                 std::to_string(model.input_size()) + " inputs; scenario " + sc.name + "'s plant has " +
@@ -91,13 +90,15 @@ PinnModel<Net> load_for(const std::string& path, const Scenario& sc) {
   return model;
 }
 
+// AdaptivePid on a PINN; with `fixed` the fixed-gain PID (same law, gains never adapted): the
+// paper's gains, or --gains, or for "tuned" the scenario's grid-tuned gains.
 template <class Net, class Constraint>
 class AdaptiveLoop : public LoopController {
  public:
   using Controller = AdaptivePid<Net, 20, Constraint>;
 
-  AdaptiveLoop(const std::string& path, const Scenario& sc, const RunOptions& options, bool fixed)
-      : model_(std::make_unique<PinnModel<Net>>(load_for<Net>(path, sc))) {
+  AdaptiveLoop(PinnModel<Net> model, const Scenario& sc, const RunOptions& options, bool fixed)
+      : model_(std::make_unique<PinnModel<Net>>(std::move(model))) {
     auto s = model_->default_settings();
     s.state_weight = sc.state_weight;
     s.terminal_weight = sc.state_weight;
@@ -200,27 +201,27 @@ class MpcLoop : public LoopController {
   std::unique_ptr<InputSequenceMpc<Model>> mpc_;
 };
 
-// Whether the weight file at `path` has exactly FixedNet's layer sizes: then the compiled
-// fixed-size path runs, any other file within the capacity runs on RuntimeNet.
-template <class FixedNet>
-bool has_sizes_of(const std::string& path) {
-  return read_weight_file(path).layer_sizes == FixedNet::layer_sizes();
-}
-
+// Weights with exactly FixedNet's layer sizes run on the compiled fixed-size path, any other
+// file within the capacity on RuntimeNet.
 template <class FixedNet, class Constraint>
-std::unique_ptr<LoopController> adaptive_loop(const std::string& path, const Scenario& sc, const RunOptions& options,
-                                              bool fixed) {
-  if (has_sizes_of<FixedNet>(path)) return std::make_unique<AdaptiveLoop<FixedNet, Constraint>>(path, sc, options, fixed);
-  return std::make_unique<AdaptiveLoop<RuntimeNet, Constraint>>(path, sc, options, fixed);
+std::unique_ptr<LoopController> adaptive_loop(const MlpWeights& weights, const std::string& path, const Scenario& sc,
+                                              const RunOptions& options, bool fixed) {
+  if (weights.layer_sizes == FixedNet::layer_sizes()) {
+    return std::make_unique<AdaptiveLoop<FixedNet, Constraint>>(load_for<FixedNet>(weights, path, sc), sc, options, fixed);
+  }
+  return std::make_unique<AdaptiveLoop<RuntimeNet, Constraint>>(load_for<RuntimeNet>(weights, path, sc), sc, options,
+                                                                fixed);
 }
 
 template <class FixedNet>
-std::unique_ptr<LoopController> pinn_mpc_loop(const std::string& path, const Scenario& sc, const RunOptions& options) {
-  if (has_sizes_of<FixedNet>(path)) {
-    return std::make_unique<MpcLoop<FixedNet>>(std::make_unique<FixedNet>(load_for<FixedNet>(path, sc).net), sc, options);
-  }
-  return std::make_unique<MpcLoop<RuntimeNet>>(std::make_unique<RuntimeNet>(load_for<RuntimeNet>(path, sc).net), sc,
+std::unique_ptr<LoopController> pinn_mpc_loop(const MlpWeights& weights, const std::string& path, const Scenario& sc,
+                                              const RunOptions& options) {
+  if (weights.layer_sizes == FixedNet::layer_sizes()) {
+    return std::make_unique<MpcLoop<FixedNet>>(std::make_unique<FixedNet>(load_for<FixedNet>(weights, path, sc).net), sc,
                                                options);
+  }
+  return std::make_unique<MpcLoop<RuntimeNet>>(
+      std::make_unique<RuntimeNet>(load_for<RuntimeNet>(weights, path, sc).net), sc, options);
 }
 
 std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOptions& options,
@@ -229,11 +230,16 @@ std::unique_ptr<LoopController> make_controller(const Scenario& sc, const RunOpt
   const bool manipulator = sc.plant == PlantKind::kManipulator;
   if (name == "adaptive" || name == "fixed" || name == "tuned") {
     const bool fixed = name != "adaptive";
-    if (manipulator) return adaptive_loop<ManipulatorNet, NoGainConstraint>(path, sc, options, fixed);
-    if (sc.stability_constraint && !fixed) return adaptive_loop<MsdNet, MsdRouthHurwitz>(path, sc, options, fixed);
-    return adaptive_loop<MsdNet, NoGainConstraint>(path, sc, options, fixed);
+    const MlpWeights weights = read_weight_file(path);
+    if (manipulator) return adaptive_loop<ManipulatorNet, NoGainConstraint>(weights, path, sc, options, fixed);
+    if (sc.stability_constraint && !fixed) return adaptive_loop<MsdNet, MsdRouthHurwitz>(weights, path, sc, options, fixed);
+    return adaptive_loop<MsdNet, NoGainConstraint>(weights, path, sc, options, fixed);
   }
-  if (name == "pinn-mpc") return manipulator ? pinn_mpc_loop<ManipulatorNet>(path, sc, options) : pinn_mpc_loop<MsdNet>(path, sc, options);
+  if (name == "pinn-mpc") {
+    const MlpWeights weights = read_weight_file(path);
+    return manipulator ? pinn_mpc_loop<ManipulatorNet>(weights, path, sc, options)
+                       : pinn_mpc_loop<MsdNet>(weights, path, sc, options);
+  }
   if (name == "nominal-mpc") {
     if (manipulator) {
       using Flow = PlantFlow<TwoLinkManipulator<double>>;

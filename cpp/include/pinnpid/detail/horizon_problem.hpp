@@ -130,7 +130,6 @@ class HorizonProblem {
     p_setpoint_off_ = State::Ones(n()) - settings.setpoint_weight;
     d_setpoint_off_ = State::Ones(n()) - settings.derivative_setpoint_weight;
     setpoint_weighted_ = (p_setpoint_off_.array() != Scalar(0)).any() || (d_setpoint_off_.array() != Scalar(0)).any();
-    feedforward_.setZero(m());
     wrap_ = settings.angle_wraparound;
     wrap_any_ = wrap_.any();
     filter_ = settings.derivative_signal == DerivativeSignal::kErrorDifference && settings.derivative_filter_time > Scalar(0)
@@ -139,7 +138,6 @@ class HorizonProblem {
     rate_active_ = (rate_weight_.array() != Scalar(0)).any();
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
-    bias_.setZero(n());
     quadrature_ = settings.quadrature;
     saturation_ = settings.saturation;
     use_vjp_ = kHasVjp && settings.model_derivative == ModelDerivative::kVectorJacobianProduct;
