@@ -15,7 +15,7 @@ import pinnpid
 from pinnpid.train.config import TrainConfig
 from pinnpid.train.export import export_model
 from pinnpid.train.physics import torch_dynamics
-from pinnpid.train.trainer import Trainer, parameter_digest, physics_residual
+from pinnpid.train.trainer import Trainer, make_plant, parameter_digest, physics_residual
 
 TINY = dict(system="msd", hidden=16, layers=2, n_data=400, n_phys=1000, fresh_phys_batch=256,
             data_batch=128, validate_every=100, checkpoint_every=100, validation_trajectories=2,
@@ -94,6 +94,25 @@ def test_physics_residual_vanishes_on_the_exact_solution() -> None:
     assert exact < 1e-12
     perturbed = physics_residual(f, z, y * 1.01 + 0.001, dy, 2).abs().max().item()
     assert perturbed > 1e-3
+
+
+def test_nominal_plant_parameters_reach_the_physics_loss(tmp_path: Path) -> None:
+    # --plant-parameters builds the nominal model: its physics residual vanishes on that plant's
+    # exact flow and not on the default plant's.
+    trainer = Trainer(tiny_config(tmp_path, plant_parameters="mass=2.0,damping=0.25", adam_iters=1))
+    assert trainer.plant.params["mass"] == 2.0 and trainer.plant.params["damping"] == 0.25
+    rng = np.random.default_rng(2)
+    z = torch.tensor(np.column_stack([rng.uniform(0, 0.25, 200), rng.uniform(-2, 2, 200),
+                                      rng.uniform(-1, 1, 200), rng.uniform(-1, 1, 200)]))
+    residual = lambda plant: physics_residual(trainer.f, z, *exact_msd_flow(z, plant), 2).abs().max().item()
+    assert residual(trainer.plant) < 1e-12
+    assert residual(pinnpid.MassSpringDamper()) > 1e-3
+    for bad, message in [("mass", "expected NAME=VALUE"), ("mass=heavy", "the value of 'mass' is not a number"),
+                         ("mas=2", "unknown parameter 'mas'")]:
+        with pytest.raises((ValueError, TypeError), match=message):
+            Trainer(tiny_config(tmp_path / bad, plant_parameters=bad))
+    with pytest.raises(ValueError, match="built-in plants only"):
+        make_plant("oven.py:oven", parameters="gain=2")
 
 
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path) -> None:

@@ -9,6 +9,12 @@ class TrainConfig:
     system: str                      # a built-in plant (pinnpid.BUILTIN_PLANTS) or a user's "FILE.py:NAME" (--plant)
     out: str                         # weight file to write (report goes beside it as .json)
     run_dir: str = ""                # checkpoints and logs; default: <out without suffix>.run/
+    # A built-in plant's nominal model (the physics loss, and the simulated data without --data):
+    # a registered preset and parameters set by name, "NAME=VALUE,..." (pinnpid.BUILTIN_PLANTS[name]
+    # ["class"](preset=..., NAME=VALUE)); empty: its defaults. The model mismatch experiment
+    # (tools/mismatch_experiment.py) trains on such a nominal model.
+    plant_preset: str = ""
+    plant_parameters: str = ""
     seed: int = 0
     dtype: str = "float64"           # "float64" or "float32" for training (export is float64)
     threads: int = 0                 # torch intra-op threads; 0 = all cores

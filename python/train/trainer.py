@@ -45,10 +45,30 @@ def parameter_digest(model: torch.nn.Module) -> str:
     return h.hexdigest()
 
 
-def make_plant(system: str):
-    """A built-in plant by name (pinnpid.BUILTIN_PLANTS), or a user's Plant from "FILE.py:NAME"."""
+def parse_plant_parameters(text: str) -> dict[str, float]:
+    """ "NAME=VALUE,..." -> {NAME: VALUE}; an item without "=" or a value that is no number is refused by name."""
+    values: dict[str, float] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"plant parameters {text!r}: expected NAME=VALUE[,NAME=VALUE...], got {item!r}")
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise ValueError(f"plant parameters {text!r}: the value of {name!r} is not a number") from None
+    return values
+
+
+def make_plant(system: str, preset: str = "", parameters: str = ""):
+    """A built-in plant by name (pinnpid.BUILTIN_PLANTS), from its defaults or a preset with named
+    parameters set, or a user's Plant from "FILE.py:NAME" (whose parameters are its file's)."""
     builtin = pinnpid.BUILTIN_PLANTS.get(system)
-    return builtin["class"]() if builtin is not None else load_plant(system)
+    if builtin is not None:
+        return builtin["class"](preset=preset or None, **parse_plant_parameters(parameters))
+    if preset or parameters:
+        raise ValueError(f"plant {system!r}: --plant-preset and --plant-parameters apply to built-in plants only "
+                         "(a user plant's parameters are in its file)")
+    return load_plant(system)
 
 
 @dataclass
@@ -79,7 +99,7 @@ class Trainer:
         torch.use_deterministic_algorithms(True, warn_only=True)
         self.dtype = {"float64": torch.float64, "float32": torch.float32}[cfg.dtype]
 
-        self.plant = make_plant(cfg.system)
+        self.plant = make_plant(cfg.system, cfg.plant_preset, cfg.plant_parameters)
         self.user_plant = isinstance(self.plant, Plant)
         # The plant's own interval (a user plant's dt, a built-in plant's registration); the
         # trained range keeps the configured ratio t_max / dt.

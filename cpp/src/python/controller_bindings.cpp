@@ -297,6 +297,16 @@ Eigen::MatrixXd reference_columns(const py::array_t<double, py::array::c_style |
   throw py::value_error("reference: expected a 1-D or 2-D array");
 }
 
+// {name: value, ...} -> named plant parameters (checked against the plant when the run starts).
+std::vector<std::pair<std::string, double>> named_numbers(const py::handle& value, const std::string& key) {
+  std::vector<std::pair<std::string, double>> out;
+  for (const auto& [name, number] : py::cast<py::dict>(value)) {
+    out.emplace_back(py::cast<std::string>(name), py::cast<double>(number));
+  }
+  if (out.empty()) throw py::value_error("run_scenario: " + key + " is empty");
+  return out;
+}
+
 py::dict run_scenario_binding(const std::string& name, const std::string& controller, const py::kwargs& overrides) {
   using namespace pinnpid::scenarios;
   RunOptions options;
@@ -326,6 +336,18 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "input_rate_limit") options.input_rate_limit = py::cast<double>(value);
     else if (key == "error_deadband") options.error_deadband = py::cast<double>(value);
     else if (key == "gains") options.gains = vector_from(value, -1, key);
+    else if (key == "faults") {
+      for (const auto& text : py::cast<std::vector<std::string>>(value)) options.faults.push_back(parse_fault(text));
+    } else if (key == "plant_parameters") {
+      options.plant_parameters = named_numbers(value, key);
+    } else if (key == "plant_changes") {
+      // [(time, {name: value, ...}), ...]
+      for (const auto& item : py::cast<py::list>(value)) {
+        const auto pair = py::cast<py::tuple>(item);
+        if (pair.size() != 2) throw py::value_error("run_scenario: plant_changes takes (time, {name: value}) pairs");
+        options.plant_changes.push_back({py::cast<double>(pair[0]), named_numbers(pair[1], key)});
+      }
+    }
     else if (key == "barrier") {
       const auto rho = py::cast<std::pair<double, double>>(value);
       options.barrier_rho_start = rho.first;
@@ -460,7 +482,9 @@ void bind_controller(py::module_& mod) {
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, preset, input_rate, gain_centre, gain_smoothness, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, gains, barrier, "
-          "estimator.");
+          "estimator, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
+          "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
+          "changes from time on, unknown to the controllers).");
   mod.def(
       "scenario_names",
       [] {
@@ -490,10 +514,17 @@ void bind_controller(py::module_& mod) {
         info["control_bars"] = s.control_bars;
         std::vector<Vector> starts(s.bar_initial_states.begin(), s.bar_initial_states.end());
         info["bar_initial_states"] = starts;
+        py::list changes;
+        for (const auto& change : s.plant_changes) {
+          py::dict parameters;
+          for (const auto& [parameter, value] : change.parameters) parameters[py::str(parameter)] = value;
+          changes.append(py::make_tuple(change.time, parameters));
+        }
+        info["plant_changes"] = changes;
         return info;
       },
       py::arg("name"),
       "A scenario's definition (its registration's fields that the tools use): plant, dt, duration, x0, "
       "controlled, gain names, fixed and tuned gains (tuned_on: the scenario they were tuned on), noise, "
-      "whether the barrier is on, and the control-quality bars' cases.");
+      "whether the barrier is on, the control-quality bars' cases, and its plant changes [(time, {name: value})].");
 }

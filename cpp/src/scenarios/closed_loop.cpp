@@ -20,6 +20,7 @@
 #include "pinnpid/capacity_mlp.hpp"
 #include "pinnpid/mlp.hpp"
 #include "pinnpid/pinn_model.hpp"
+#include "pinnpid/plants/named_parameters.hpp"
 #include "pinnpid/plants/plant_flow.hpp"
 #include "pinnpid/realtime.hpp"
 #include "pinnpid/sim/zoh_simulator.hpp"
@@ -252,7 +253,8 @@ std::unique_ptr<LoopController> pinn_mpc_loop(const MlpWeights& weights, const s
 // The controller `options.controller` for the scenario's plant (its registration).
 template <class Registration>
 std::unique_ptr<LoopController> make_controller(Registration, const Scenario& sc, const RunOptions& options,
-                                                const std::string& path) {
+                                                const std::string& path,
+                                                [[maybe_unused]] const typename Registration::Plant& real_plant) {
   using Net = FixedNet<Registration>;
   const std::string& name = options.controller;
   if (name == "adaptive" || name == "fixed" || name == "tuned") {
@@ -270,7 +272,7 @@ std::unique_ptr<LoopController> make_controller(Registration, const Scenario& sc
   if (name == "pinn-mpc") return pinn_mpc_loop<Net>(read_weight_file(path), path, sc, options);
   if (name == "nominal-mpc") {
     using Flow = PlantFlow<typename Registration::Plant>;
-    return std::make_unique<MpcLoop<Flow>>(std::make_unique<Flow>(), sc, options);
+    return std::make_unique<MpcLoop<Flow>>(std::make_unique<Flow>(real_plant), sc, options);
   }
 #else
   if (name == "pinn-mpc" || name == "nominal-mpc") {
@@ -322,7 +324,70 @@ Fault parse_fault(const std::string& text) {
   return f;
 }
 
+std::vector<std::pair<std::string, double>> parse_plant_parameters(const std::string& text) {
+  std::vector<std::pair<std::string, double>> parameters;
+  std::size_t begin = 0;
+  while (begin <= text.size()) {
+    const std::size_t end = std::min(text.find(',', begin), text.size());
+    const std::string item = text.substr(begin, end - begin);
+    const auto equals = item.find('=');
+    if (equals == std::string::npos || equals == 0) {
+      throw std::invalid_argument("plant parameters '" + text + "': expected NAME=VALUE[,NAME=VALUE...], got '" + item +
+                                  "'");
+    }
+    double value = 0.0;
+    try {
+      std::size_t used = 0;
+      value = std::stod(item.substr(equals + 1), &used);
+      if (used != item.size() - equals - 1) throw std::invalid_argument("trailing characters");
+    } catch (const std::exception&) {
+      throw std::invalid_argument("plant parameters '" + text + "': the value of '" + item.substr(0, equals) +
+                                  "' is not a number");
+    }
+    parameters.emplace_back(item.substr(0, equals), value);
+    begin = end + 1;
+  }
+  return parameters;
+}
+
+PlantChange parse_plant_change(const std::string& text) {
+  const auto colon = text.find(':');
+  if (colon == std::string::npos) {
+    throw std::invalid_argument("plant change '" + text + "': expected TIME:NAME=VALUE[,NAME=VALUE...], e.g. 20:mass=1.3");
+  }
+  PlantChange change;
+  try {
+    std::size_t used = 0;
+    change.time = std::stod(text.substr(0, colon), &used);
+    if (used != colon) throw std::invalid_argument("trailing characters");
+  } catch (const std::exception&) {
+    throw std::invalid_argument("plant change '" + text + "': TIME must be a number");
+  }
+  if (!(change.time >= 0.0)) throw std::invalid_argument("plant change '" + text + "': need TIME >= 0");
+  change.parameters = parse_plant_parameters(text.substr(colon + 1));
+  return change;
+}
+
 namespace {
+
+// The plant's parameters with `given` set by name; an unknown name or a non-finite value is an
+// error naming it (and the known names).
+template <class Plant>
+typename Plant::Params with_parameters(typename Plant::Params params,
+                                       const std::vector<std::pair<std::string, double>>& given) {
+  for (const auto& [name, value] : given) {
+    if (!std::isfinite(value)) {
+      throw std::invalid_argument("plant " + std::string(Plant::name()) + ": parameter '" + name + "' must be finite");
+    }
+    if (!set_named_value(params, name, value)) {
+      std::string known;
+      for (const auto& entry : named_values(params)) known += (known.empty() ? "" : ", ") + entry.first;
+      throw std::invalid_argument("plant " + std::string(Plant::name()) + ": unknown parameter '" + name + "' (" + known +
+                                  ")");
+    }
+  }
+  return params;
+}
 
 bool active(const Fault& f, double t, double dt) {
   if (f.kind == "payload") return t >= f.start - 1e-9;
@@ -559,19 +624,44 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
   const std::string path = !options.model_path.empty() ? options.model_path
                                                         : std::string(PINNPID_SOURCE_DIR) + "/models/" + sc.plant + ".pinn";
   // What the loop needs of the scenario's plant, from its registration.
+  // The plant changes of the scenario and of the options, in time order (a stable sort: at
+  // equal times the options' come after the scenario's).
+  std::vector<PlantChange> changes = sc.plant_changes;
+  changes.insert(changes.end(), options.plant_changes.begin(), options.plant_changes.end());
+  std::stable_sort(changes.begin(), changes.end(),
+                   [](const PlantChange& a, const PlantChange& b) { return a.time < b.time; });
   struct PlantParts {
     std::unique_ptr<LoopController> controller;
-    ZohSimulator plant, changed_plant;  // changed_plant: after a payload fault
+    // The simulated plant from t = 0 and after each of `changes` (each change applied on top of
+    // the ones before it).
+    std::vector<ZohSimulator> plants;
+    ZohSimulator changed_plant;  // after a payload fault
     Eigen::VectorXd state_half_width;
     std::vector<std::string> state_names;
+    std::string parameters;  // the real plant's, for the report
   };
   PlantParts parts = with_plant(sc.plant, [&](auto registration) {
     using Registration = decltype(registration);
     using Plant = typename Registration::Plant;
     const auto box = Plant::state_box();
-    return PlantParts{make_controller(registration, sc, options, path), ZohSimulator(Plant()),
-                      ZohSimulator(Registration::with_payload(kPayloadFactor)),
-                      0.5 * (box.upper - box.lower).template cast<double>(), Registration::state_names()};
+    auto params = with_parameters<Plant>(typename Plant::Params{}, options.plant_parameters);
+    const Plant real(params);
+    std::string described;
+    for (const auto& [name, value] : options.plant_parameters) {
+      described += (described.empty() ? "" : ",") + name + "=" + std::to_string(value);
+    }
+    PlantParts made{make_controller(registration, sc, options, path, real),
+                    {},
+                    ZohSimulator(Registration::with_payload(kPayloadFactor)),
+                    0.5 * (box.upper - box.lower).template cast<double>(),
+                    Registration::state_names(),
+                    described.empty() ? "default" : described};
+    made.plants.emplace_back(real);
+    for (const PlantChange& change : changes) {
+      params = with_parameters<Plant>(params, change.parameters);
+      made.plants.emplace_back(Plant(params));
+    }
+    return made;
   });
   std::unique_ptr<LoopController>& controller = parts.controller;
   const int horizon = options.horizon > 0 ? options.horizon : sc.horizon;
@@ -591,6 +681,8 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
   }
   result.settings = {{"model", options.controller == "nominal-mpc" ? "plant equations (RK4, 50 steps)" : path},
                      {"preset", options.preset},
+                     {"plant_parameters", parts.parameters},
+                     {"plant_changes", std::to_string(changes.size())},
                      {"horizon", std::to_string(horizon)},
                      {"noise", std::to_string(noise)},
                      {"seed", std::to_string(options.seed)},
@@ -695,7 +787,9 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
       applied = applied.cwiseMax(centre - reach).cwiseMin(centre + reach);
     }
     if (frozen) applied.array() += sc.disturbance;  // load disturbance on the plant input
-    x = (payload ? parts.changed_plant : parts.plant).advance(x, applied, sc.dt);
+    std::size_t changed = 0;  // the changes in effect at t
+    while (changed < changes.size() && changes[changed].time <= t + 1e-9) ++changed;
+    x = (payload ? parts.changed_plant : parts.plants[changed]).advance(x, applied, sc.dt);
   }
   TrajectoryRow end;
   end.t = steps * sc.dt;

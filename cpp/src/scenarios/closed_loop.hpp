@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -31,6 +32,13 @@ struct Fault {
 
 // Parses "KIND@START+STEPS" (e.g. "dropout@10+3"); throws std::invalid_argument.
 Fault parse_fault(const std::string& text);
+
+// Parses "NAME=VALUE[,NAME=VALUE...]" (e.g. "load_inertia=0.065,coulomb_torque=0"): named plant
+// parameters; throws std::invalid_argument. Whether the names exist is checked against the
+// plant when a run starts.
+std::vector<std::pair<std::string, double>> parse_plant_parameters(const std::string& text);
+// Parses "TIME:NAME=VALUE[,NAME=VALUE...]" (e.g. "20:load_inertia=0.065"); throws std::invalid_argument.
+PlantChange parse_plant_change(const std::string& text);
 
 struct RunOptions {
   std::string controller = "adaptive";  // adaptive | fixed | tuned | pinn-mpc | nominal-mpc
@@ -88,6 +96,13 @@ struct RunOptions {
   double estimator_disturbance_gain = 0.0;
   double estimator_model_bias_gain = 0.0;
   std::vector<Fault> faults;
+  // The simulated ("real") plant: its registration's default parameters with these set by name
+  // (a plant that differs from the nominal model a PINN was trained on). nominal-mpc, the
+  // exact-model MPC, predicts with the same parameters. Empty: the defaults.
+  std::vector<std::pair<std::string, double>> plant_parameters;
+  // Changes of the simulated plant during the run besides the scenario's own (at equal times
+  // after them): the online mismatch. No controller is told, nominal-mpc included.
+  std::vector<PlantChange> plant_changes;
   // > 0: each step starts on the next boundary of this wall-clock period (PeriodicWake), as in
   // a real-time loop, instead of back to back.
   double period_us = 0.0;

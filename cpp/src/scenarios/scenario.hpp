@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -13,6 +14,14 @@ namespace pinnpid::scenarios {
 struct ReferenceStep {
   double time;              // from this time on [s]
   Eigen::VectorXd target;   // the reference state (velocities 0)
+};
+
+// A change of the simulated plant during a run (an inflow disturbance, a heavier payload, a
+// clogged outlet): from `time` [s] on, these of its parameters, by the names of its Params
+// (plants/named_parameters.hpp), are set. The controllers are not told.
+struct PlantChange {
+  double time = 0.0;
+  std::vector<std::pair<std::string, double>> parameters;
 };
 
 struct Scenario {
@@ -56,6 +65,9 @@ struct Scenario {
   // the load disturbance is added to the plant input. freeze_time < 0: none.
   double freeze_time = -1.0;
   double disturbance = 0.0;
+  // Changes of the plant during the run, part of the experiment (e.g. a disturbance step);
+  // in time order.
+  std::vector<PlantChange> plant_changes;
 
   int state_size() const { return static_cast<int>(x0.size()); }
   int input_size() const { return static_cast<int>(input_lower.size()); }

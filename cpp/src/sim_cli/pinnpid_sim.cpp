@@ -9,10 +9,15 @@
 //               [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--preview]
 //               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--estimator L,LD[,LW]] [--fault KIND@START+STEPS ...]
+//               [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
 // --preset offset-free runs the formulation of issue 15 (RunOptions::preset; the flags given
 // override it), --preset paper (the default) the paper's.
+//
+// --plant-parameters sets parameters of the simulated plant by name (a "real" plant that differs
+// from the model the PINN was trained on; nominal-mpc predicts with it); --plant-change changes
+// it from TIME on, unknown to every controller (RunOptions::plant_parameters, plant_changes).
 //
 // --controller tuned is the fixed PID with the scenario's grid-tuned gains
 // (tools/tune_fixed_pid.py); --gains sets the gains of `fixed` (and the centre of --gain-centre
@@ -60,7 +65,7 @@ void usage(std::ostream& out) {
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...] [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -123,6 +128,8 @@ int main(int argc, char** argv) {
         options.barrier_rho_end = rho(1);
       }
       else if (flag == "--fault") options.faults.push_back(parse_fault(value()));
+      else if (flag == "--plant-parameters") options.plant_parameters = parse_plant_parameters(value());
+      else if (flag == "--plant-change") options.plant_changes.push_back(parse_plant_change(value()));
       else if (flag == "--estimator") {
         const Eigen::VectorXd gains = parse_vector(flag, value());
         if ((gains.size() != 2 && gains.size() != 3) || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {

@@ -31,6 +31,7 @@ pinnpid_add_gtest(pinnpid_paper_results_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/
                   LIBS pinnpid_scenarios)
 
 pinnpid_add_gtest(pinnpid_fault_injection_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/fault_injection_test.cpp
+                  ${CMAKE_CURRENT_LIST_DIR}/plant_change_test.cpp
                   LIBS pinnpid_scenarios)
 
 # Budget compliance of every scenario on the real clock: labelled "timing" and run alone, like

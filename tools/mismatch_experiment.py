@@ -1,0 +1,492 @@
+#!/usr/bin/env python3
+"""Data-driven under model mismatch (issue 17): the paper's claim measured on the built-in plants.
+
+    PYTHONPATH=build/python .venv/bin/python tools/mismatch_experiment.py [--plants manipulator,dc-motor,two-tank]
+        [--out results/mismatch] [--jobs 2] [--adam-iters 6000] [--sizes 200,2000,20000] [--figures DIR]
+        [--online-only]
+
+For each plant (MISMATCH below: one place per plant) the "real" plant differs from the nominal model
+given to training by a parameter error and by an effect the nominal model lacks, and its measured
+data carry 3 % sensor noise. Steps:
+1. logs of the real plant under operation: a PID (the scenario's fixed gains) following random
+   level/angle references with a random input component, the input held over each dT and the state
+   sampled 4 times per interval (`log_real_plant`); the training log has max(sizes) intervals with
+   3 % multiplicative noise, the smaller sets are its first intervals; a noise-free test log
+   (another seed) scores the models;
+2. three models from the same budget (Adam iterations, seed, architecture): physics only (the
+   nominal model: its physics loss and data simulated from it, no measurement), data only
+   (`--data`, `--lam-measured 0`), data + nominal physics (`--data`, the trainer's lam_measured),
+   each data-driven one at every size;
+3. per model: one-interval and 20-step self-loop MAE against the real plant on the test log;
+   closed-loop IAE, settling and input total variation of the adaptive controller (deterministic,
+   100 iterations per step; presets paper and offset-free) on the real plant in the plant's servo
+   scenario, beside the fixed PID, the grid-tuned PID and the exact-model MPC (nominal-mpc
+   predicting with the real plant's parameters);
+4. the online mismatch: the plant changes during the scenario (ONLINE below), the committed model
+   is not retrained: IAE, recovery time and the controller's statuses against the fixed PID.
+Every piece is cached under --out (logs .npz, models .pinn with their training report, each
+evaluation .json): a rerun does only what is missing, and a killed training resumes from its
+checkpoint. Prints the markdown tables of docs/mismatch.md and writes one figure per plant.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import pinnpid
+
+NOISE = 0.03              # multiplicative sensor noise on the measured data, as the scenarios' noise
+SAMPLES_PER_INTERVAL = 4  # the log samples the state 4 times per control interval
+TEST_INTERVALS = 1000     # noise-free intervals of the test log
+SELF_LOOP = 20            # steps of the self-loop MAE (the controller's horizon)
+SELF_LOOP_WINDOWS = 50
+SEGMENT = 300             # intervals per operation segment of a log (then a new start)
+CLOSED_LOOP_ITERATIONS = 100
+ITERATIONS_PER_SECOND_NOTE = "deterministic, 100 iterations per step"
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """The experiment on one built-in plant: its nominal model and its real plant."""
+
+    plant: str
+    scenario: str                       # the closed-loop test on the real plant
+    nominal_preset: str                 # the model given to training: a registered preset ...
+    nominal: dict                       # ... with these parameters set
+    real_scale: dict                    # the real plant: the defaults with these scaled ...
+    real_set: dict                      # ... and these set
+    description: str
+    online_time: float                  # item 3: the plant changes at this time of the scenario
+    online_scale: dict                  # the defaults' parameters scaled from then on
+    online_description: str
+    reference_span: tuple = ()          # random references of the logs: (low, high) per controlled coordinate
+
+    def real_parameters(self) -> dict:
+        return scaled(self.plant, self.real_scale) | self.real_set
+
+    def nominal_text(self) -> str:
+        return ",".join(f"{k}={v!r}" for k, v in self.nominal.items())
+
+
+def scaled(plant: str, factors: dict) -> dict:
+    defaults = pinnpid.BUILTIN_PLANTS[plant]["class"]().params
+    return {name: defaults[name] * factor for name, factor in factors.items()}
+
+
+# The manipulator's link-2 payload scales the same four coefficients as its registration's
+# with_payload; its nominal model keeps the viscous friction and drops every tanh / Coulomb term.
+_PAYLOAD = {"m11_cos": 1.3, "m12_cos": 1.3, "coriolis": 1.3, "gravity_link2": 1.3}
+_NO_DRY_FRICTION = {f"friction{j}_tanh_gain_{i}": 0.0 for j in (1, 2) for i in range(3)} | {"friction2_coulomb": 0.0}
+
+MISMATCH = {
+    "manipulator": Mismatch(
+        plant="manipulator", scenario="manipulator-servo", nominal_preset="", nominal=_NO_DRY_FRICTION,
+        real_scale=_PAYLOAD, real_set={},
+        description="link-2 payload +30 % (m11_cos, m12_cos, coriolis, gravity_link2 x 1.3); the nominal model "
+                    "has viscous friction only (no tanh or Coulomb terms on either joint)",
+        online_time=20.0, online_scale=_PAYLOAD, online_description="link-2 payload +30 % at 20 s",
+        reference_span=((-1.5, 1.5), (-1.5, 1.5))),
+    "dc-motor": Mismatch(
+        plant="dc-motor", scenario="dc-motor-servo", nominal_preset="without_friction", nominal={},
+        real_scale={"load_inertia": 1.3}, real_set={},
+        description="load inertia +30 %; the nominal model has no Coulomb/Stribeck load friction "
+                    "(preset without_friction)",
+        online_time=9.0, online_scale={"coulomb_torque": 2.0, "static_torque": 2.0},
+        online_description="load friction doubled (Coulomb and static torque x 2) at 9 s",
+        reference_span=((-1.5, 1.5),)),
+    "two-tank": Mismatch(
+        plant="two-tank", scenario="two-tank-levels", nominal_preset="", nominal={},
+        real_scale={"lower_area": 1.3}, real_set={"pump_dead_zone": 0.3},
+        description="lower tank cross-section +30 %; a 0.3 V pump dead zone the nominal model lacks",
+        online_time=-1.0, online_scale={"lower_outlet_area": 0.7},
+        online_description="lower outlet partly clogged (area x 0.7) at the middle of the run",
+        reference_span=((4.0, 16.0),)),
+    # A smoke-test case (python/tests/test_mismatch_experiment.py): mass +30 %, damping -40 %.
+    "msd": Mismatch(
+        plant="msd", scenario="msd-servo", nominal_preset="", nominal={}, real_scale={"mass": 1.3, "damping": 0.6},
+        real_set={}, description="mass +30 %, damping -40 %", online_time=10.0, online_scale={"mass": 1.3},
+        online_description="mass +30 % at 10 s", reference_span=((-1.0, 1.0),)),
+}
+DEFAULT_PLANTS = ("manipulator", "dc-motor", "two-tank")
+MODEL_KINDS = ("physics", "data", "data+physics")
+
+
+# --- logs of the real plant -----------------------------------------------------------------------
+
+def log_real_plant(case: Mismatch, intervals: int, seed: int, noise: float) -> dict:
+    """Intervals of the real plant in operation, as `python -m pinnpid.train --data` reads them.
+
+    A PID with the scenario's fixed gains follows random references (held 20-60 intervals) with a
+    random input component (30 % of the input range, redrawn with probability 0.3 per interval);
+    every SEGMENT intervals, or where the state leaves the box, the plant restarts from a random
+    state. Returns the rows (t, x0, u, x), noisy where noise > 0, and the noise-free trajectory.
+    """
+    info = pinnpid.BUILTIN_PLANTS[case.plant]
+    scenario = pinnpid.scenario_info(case.scenario)
+    plant = info["class"](**case.real_parameters())
+    (lo, hi), (ulo, uhi) = plant.state_box, plant.input_box
+    dt, controlled = info["dt"], list(info["controlled"])
+    m = len(controlled)
+    gains = np.asarray(scenario["fixed_gains"]).reshape(3, m)   # rows Kp, Ki, Kd; one column per input
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    span = np.array(case.reference_span)
+    rng = np.random.default_rng(seed)
+    times = dt * np.arange(1, SAMPLES_PER_INTERVAL + 1) / SAMPLES_PER_INTERVAL
+    t_rows, x0_rows, u_rows, x_rows, starts, inputs, ends = [], [], [], [], [], [], []
+    k = SEGMENT
+    while len(starts) < intervals:
+        if k >= SEGMENT:
+            x = centre.copy()
+            x[controlled] = rng.uniform(span[:, 0], span[:, 1])
+            integral, previous, k, hold = np.zeros(m), None, 0, 0
+            dither = np.zeros(m)
+        if hold == 0:
+            reference, hold = rng.uniform(span[:, 0], span[:, 1]), int(rng.integers(20, 61))
+        hold -= 1
+        error = reference - x[controlled]
+        derivative = np.zeros(m) if previous is None else (error - previous) / dt
+        previous = error
+        if rng.random() < 0.3:
+            dither = 0.3 * (uhi - ulo) * rng.uniform(-0.5, 0.5, m)
+        u_pid = gains[0] * error + gains[1] * integral + gains[2] * derivative
+        u = np.clip(u_pid + dither, ulo, uhi)
+        if np.all(u == u_pid + dither):   # conditional integration: not while saturated
+            integral += error * dt
+        xs = pinnpid.simulate_zoh(plant, x, u, times)
+        if not np.all(np.abs(xs - centre) <= 0.98 * half):
+            k = SEGMENT                     # left the box: a new segment, this interval dropped
+            continue
+        starts.append(x.copy()), inputs.append(u), ends.append(xs)
+        x, k = xs[-1].copy(), k + 1
+    starts, inputs, ends = np.array(starts), np.array(inputs), np.array(ends)
+    measured_starts = starts * (1.0 + noise * rng.standard_normal(starts.shape))
+    measured_ends = ends * (1.0 + noise * rng.standard_normal(ends.shape))
+    rows = {"t": np.tile(times, intervals), "x0": np.repeat(measured_starts, SAMPLES_PER_INTERVAL, axis=0),
+            "u": np.repeat(inputs, SAMPLES_PER_INTERVAL, axis=0), "x": measured_ends.reshape(-1, starts.shape[1])}
+    return {"rows": rows, "starts": starts, "inputs": inputs, "ends": ends[:, -1, :]}
+
+
+def first_intervals(rows: dict, count: int) -> dict:
+    return {key: value[:count * SAMPLES_PER_INTERVAL] for key, value in rows.items()}
+
+
+# --- training ---------------------------------------------------------------------------------------
+
+@dataclass
+class Job:
+    kind: str
+    size: int            # measured intervals (0: physics only)
+    model: Path
+    command: list = field(default_factory=list)
+
+
+def training_jobs(case: Mismatch, out: Path, sizes: list[int], adam_iters: int, seed: int) -> list[Job]:
+    base = [sys.executable, "-m", "pinnpid.train", "--plant", case.plant, "--threads", "1", "--seed", str(seed),
+            "--adam-iters", str(adam_iters), "--validate-every", str(max(100, adam_iters // 20)),
+            "--checkpoint-every", str(max(100, adam_iters // 20)), "--no-progress"]
+    if case.nominal_preset:
+        base += ["--plant-preset", case.nominal_preset]
+    if case.nominal:
+        base += ["--plant-parameters", case.nominal_text()]
+    jobs = [Job("physics", 0, out / "models" / "physics.pinn")]
+    for size in sizes:
+        data = str(out / "logs" / f"train-{size}.npz")
+        jobs.append(Job("data", size, out / "models" / f"data-{size}.pinn", ["--data", data, "--lam-measured", "0"]))
+        jobs.append(Job("data+physics", size, out / "models" / f"data+physics-{size}.pinn", ["--data", data]))
+    for job in jobs:
+        job.command = base + ["--out", str(job.model)] + job.command
+        if job.model.with_suffix(".run").joinpath("checkpoint.pt").exists():
+            job.command.append("--resume")
+    return jobs
+
+
+def run_training(job: Job) -> float:
+    """Trains `job` unless its model exists; returns its wall time [s] (from its report if cached)."""
+    report = job.model.with_suffix(".json")
+    if not (job.model.exists() and report.exists()):
+        job.model.parent.mkdir(parents=True, exist_ok=True)
+        log = job.model.with_suffix(".log")
+        started = time.time()
+        with open(log, "a") as out:
+            result = subprocess.run(job.command, stdout=out, stderr=subprocess.STDOUT)
+        if result.returncode != 0:
+            raise RuntimeError(f"training {job.model} failed (exit {result.returncode}); see {log}")
+        print(f"  trained {job.model.name} in {time.time() - started:.0f} s", flush=True)
+    return float(json.loads(report.read_text()).get("wall_time_s", math.nan))
+
+
+# --- model accuracy against the real plant ------------------------------------------------------------
+
+def model_accuracy(model: Path, test: dict, dt: float, half_width: np.ndarray) -> dict:
+    """One-interval and SELF_LOOP-step self-loop MAE on the noise-free test log, per coordinate and
+    as the mean over coordinates of MAE / half-width of the state box."""
+    net = pinnpid.Mlp.load(str(model))
+    starts, inputs, ends = test["starts"], test["inputs"], test["ends"]
+    z = np.column_stack([np.full(len(starts), dt), starts, inputs])
+    one = np.mean(np.abs(net.forward(z) - ends), axis=0)
+    # Windows of SELF_LOOP consecutive intervals inside one segment (the ends chain into the starts).
+    chained = np.all(np.isclose(ends[:-1], starts[1:], rtol=0, atol=1e-12), axis=1)
+    errors = []
+    for k in np.linspace(0, len(starts) - SELF_LOOP - 1, SELF_LOOP_WINDOWS).astype(int):
+        if not chained[k:k + SELF_LOOP - 1].all():
+            continue
+        x = starts[k]
+        for j in range(SELF_LOOP):
+            x = net.forward(np.concatenate([[dt], x, inputs[k + j]]))
+            errors.append(np.abs(x - ends[k + j]))
+    loop = np.mean(errors, axis=0)
+    return {"one_interval_mae": one.tolist(), "self_loop_mae": loop.tolist(), "self_loop_windows": len(errors) // SELF_LOOP,
+            "one_interval_relative": float(np.mean(one / half_width)), "self_loop_relative": float(np.mean(loop / half_width))}
+
+
+def nominal_accuracy(case: Mismatch, test: dict, dt: float, half_width: np.ndarray) -> dict:
+    """The nominal equations themselves (CVODE) as the predictor: the floor a perfect physics-only model reaches."""
+    plant = pinnpid.BUILTIN_PLANTS[case.plant]["class"](preset=case.nominal_preset or None, **case.nominal)
+    predicted = np.array([pinnpid.simulate_zoh(plant, x, u, [dt])[-1] for x, u in zip(test["starts"], test["inputs"])])
+    one = np.mean(np.abs(predicted - test["ends"]), axis=0)
+    return {"one_interval_mae": one.tolist(), "one_interval_relative": float(np.mean(one / half_width))}
+
+
+# --- closed loop on the real plant ---------------------------------------------------------------------
+
+def loop_metrics(result: dict) -> dict:
+    coordinates = result["metrics"]["coordinates"]
+    settling = [s for c in coordinates for s in c["settling_time_s"]]
+    settled = [s for s in settling if s is not None and math.isfinite(s)]
+    return {"iae": sum(c["iae"] for c in coordinates),
+            "settling_mean_s": float(np.mean(settled)) if settled else math.nan,
+            "unsettled_segments": len(settling) - len(settled),
+            "input_total_variation": float(sum(result["metrics"]["input_total_variation"])),
+            "late_error": float(np.mean([e for c in coordinates for e in c["late_error"]]))}
+
+
+def closed_loop(case: Mismatch, controller: str, **options) -> dict:
+    result = pinnpid.run_scenario(case.scenario, controller, deterministic=True,
+                                  max_iterations=CLOSED_LOOP_ITERATIONS, **options)
+    return result
+
+
+def cached(path: Path, compute) -> dict:
+    if path.exists():
+        return json.loads(path.read_text())
+    value = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(value, indent=1))
+    return value
+
+
+# --- the online mismatch -------------------------------------------------------------------------------
+
+def recovery(changed: dict, unchanged: dict, controlled: list[int], start: float, band: np.ndarray) -> float:
+    """From `start` until the excess error |e_changed| - |e_unchanged| of every controlled coordinate
+    stays within `band` up to the next reference change (or the end); NaN: never."""
+    t = changed["t"]
+    error = lambda r: np.abs(r["reference"][:, controlled] - r["x"][:, controlled])
+    excess = error(changed) - error(unchanged)
+    reference = changed["reference"][:, controlled]
+    later_steps = [t[k] for k in range(1, len(t)) if t[k] > start + 1e-9 and np.any(reference[k] != reference[k - 1])]
+    until = later_steps[0] if later_steps else t[-1]
+    window = (t >= start - 1e-9) & (t <= until + 1e-9)
+    recovered = math.nan
+    for k in np.flatnonzero(window):
+        if np.any(excess[k] > band):
+            recovered = math.nan
+        elif math.isnan(recovered):
+            recovered = float(t[k] - start)
+    return recovered
+
+
+def online_mismatch(case: Mismatch) -> dict:
+    info = pinnpid.scenario_info(case.scenario)
+    controlled = list(info["controlled"])
+    start = case.online_time if case.online_time >= 0 else 0.5 * info["duration"]
+    change = [(start, scaled(case.plant, case.online_scale))]
+    out = {"change": case.online_description, "time": start}
+    for label, controller, options in (("fixed PID", "fixed", {}), ("tuned PID", "tuned", {}),
+                                       ("adaptive, paper", "adaptive", {"preset": "paper"}),
+                                       ("adaptive, offset-free", "adaptive", {"preset": "offset-free"})):
+        unchanged = closed_loop(case, controller, **options)
+        changed = closed_loop(case, controller, plant_changes=change, **options)
+        reference = unchanged["reference"][:, controlled]
+        band = 0.02 * (reference.max(axis=0) - reference.min(axis=0)
+                       + np.abs(info["x0"][controlled] - reference[0]))
+        after = changed["t"] >= start - 1e-9
+        statuses = {}
+        for status in np.asarray(changed["status"])[after][:-1]:   # the last row is the end state
+            statuses[status] = statuses.get(status, 0) + 1
+        iae_after = float(np.sum(np.abs(changed["reference"][after][:, controlled]
+                                        - changed["x"][after][:, controlled])) * info["dt"])
+        out[label] = {"iae": loop_metrics(changed)["iae"], "iae_unchanged": loop_metrics(unchanged)["iae"],
+                      "iae_after_change": iae_after, "recovery_s": recovery(changed, unchanged, controlled, start, band),
+                      "band": band.tolist(), "statuses_after_change": statuses,
+                      "input_total_variation": loop_metrics(changed)["input_total_variation"]}
+    return out
+
+
+# --- one plant -----------------------------------------------------------------------------------------
+
+def run_plant(case: Mismatch, out: Path, sizes: list[int], adam_iters: int, jobs: int, seed: int,
+              online_only: bool) -> dict:
+    info = pinnpid.BUILTIN_PLANTS[case.plant]
+    dt = info["dt"]
+    lo, hi = info["class"]().state_box
+    half = 0.5 * (hi - lo)
+    summary: dict = {"plant": case.plant, "scenario": case.scenario, "mismatch": case.description,
+                     "real_parameters": case.real_parameters(), "nominal_preset": case.nominal_preset,
+                     "nominal_parameters": case.nominal, "noise": NOISE, "sizes": sizes, "adam_iters": adam_iters}
+    summary["online"] = cached(out / "online.json", lambda: online_mismatch(case))
+    if online_only:
+        return summary
+
+    logs = out / "logs"
+    if not (logs / f"train-{max(sizes)}.npz").exists() or not (logs / "test.npz").exists():
+        logs.mkdir(parents=True, exist_ok=True)
+        started = time.time()
+        train = log_real_plant(case, max(sizes), seed=seed + 1, noise=NOISE)
+        test = log_real_plant(case, TEST_INTERVALS, seed=seed + 2, noise=0.0)
+        np.savez(logs / "test.npz", starts=test["starts"], inputs=test["inputs"], ends=test["ends"])
+        for size in sizes:
+            np.savez(logs / f"train-{size}.npz", **first_intervals(train["rows"], size))
+        print(f"  logs of the real plant in {time.time() - started:.0f} s", flush=True)
+    test = dict(np.load(logs / "test.npz"))
+
+    pending = training_jobs(case, out, sizes, adam_iters, seed)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        walls = list(pool.map(run_training, pending))
+
+    real = case.real_parameters()
+    summary["nominal_equations"] = cached(out / "eval" / "nominal-equations.json",
+                                          lambda: nominal_accuracy(case, test, dt, half))
+    baselines = {}
+    for label, controller in (("fixed PID", "fixed"), ("tuned PID", "tuned"), ("exact-model MPC", "nominal-mpc")):
+        baselines[label] = cached(out / "eval" / f"loop-{controller}.json",
+                                  lambda c=controller: loop_metrics(closed_loop(case, c, plant_parameters=real)))
+    summary["baselines"] = baselines
+    models = []
+    for job, wall in zip(pending, walls):
+        name = job.model.stem
+        accuracy = cached(out / "eval" / f"{name}-accuracy.json", lambda: model_accuracy(job.model, test, dt, half))
+        loops = {preset: cached(out / "eval" / f"{name}-loop-{preset}.json",
+                                lambda p=preset: loop_metrics(closed_loop(case, "adaptive", model=str(job.model),
+                                                                          plant_parameters=real, preset=p)))
+                 for preset in ("paper", "offset-free")}
+        models.append({"kind": job.kind, "size": job.size, "model": str(job.model), "train_wall_s": wall,
+                       "accuracy": accuracy, "closed_loop": loops})
+    summary["models"] = models
+    return summary
+
+
+# --- tables and figures ------------------------------------------------------------------------------
+
+def fmt(value: float, digits: int = 3) -> str:
+    return "-" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.{digits}g}"
+
+
+def markdown(summary: dict) -> str:
+    lines = [f"### {summary['plant']}: {summary['mismatch']}", ""]
+    if "models" in summary:
+        lines += ["| model | measured intervals | one-interval MAE (% of box) | 20-step self-loop MAE (% of box) | "
+                  "IAE paper | IAE offset-free | settling offset-free [s] | input TV offset-free | train [s] |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for m in summary["models"]:
+            a, paper, free = m["accuracy"], m["closed_loop"]["paper"], m["closed_loop"]["offset-free"]
+            lines.append(f"| {m['kind']} | {m['size'] or '-'} | {fmt(100 * a['one_interval_relative'])} | "
+                         f"{fmt(100 * a['self_loop_relative'])} | {fmt(paper['iae'])} | {fmt(free['iae'])} | "
+                         f"{fmt(free['settling_mean_s'])}{' (+%d unsettled)' % free['unsettled_segments'] if free['unsettled_segments'] else ''} | "
+                         f"{fmt(free['input_total_variation'])} | {fmt(m['train_wall_s'], 4)} |")
+        nominal = summary["nominal_equations"]
+        lines.append(f"| nominal equations (CVODE) | - | {fmt(100 * nominal['one_interval_relative'])} | | | | | | |")
+        for label, b in summary["baselines"].items():
+            settling = fmt(b["settling_mean_s"]) + (f" (+{b['unsettled_segments']} unsettled)" if b["unsettled_segments"] else "")
+            lines.append(f"| {label} on the real plant | - | | | {fmt(b['iae'])} | | {settling} | "
+                         f"{fmt(b['input_total_variation'])} | |")
+        lines.append("")
+    online = summary["online"]
+    lines += [f"Online mismatch, {online['change']} (committed model, not retrained):", "",
+              "| controller | IAE unchanged plant | IAE with the change | IAE after the change | recovery [s] | "
+              "statuses after the change |", "| --- | --- | --- | --- | --- | --- |"]
+    for label, r in online.items():
+        if not isinstance(r, dict):
+            continue
+        statuses = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses_after_change"].items()))
+        lines.append(f"| {label} | {fmt(r['iae_unchanged'])} | {fmt(r['iae'])} | {fmt(r['iae_after_change'])} | "
+                     f"{fmt(r['recovery_s'])} | {statuses} |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(summary: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    sizes = summary["sizes"]
+    physics = next(m for m in summary["models"] if m["kind"] == "physics")
+    for kind, style in (("data", "s--"), ("data+physics", "o-")):
+        rows = [m for m in summary["models"] if m["kind"] == kind]
+        axes[0].plot(sizes, [100 * m["accuracy"]["one_interval_relative"] for m in rows], style, label=f"{kind}, one interval")
+        axes[0].plot(sizes, [100 * m["accuracy"]["self_loop_relative"] for m in rows], style, alpha=0.5,
+                     label=f"{kind}, 20-step self-loop")
+        axes[1].plot(sizes, [m["closed_loop"]["offset-free"]["iae"] for m in rows], style, label=f"adaptive, {kind}")
+    axes[0].axhline(100 * physics["accuracy"]["one_interval_relative"], color="k", lw=1, label="physics only, one interval")
+    axes[0].axhline(100 * physics["accuracy"]["self_loop_relative"], color="k", lw=1, ls=":", label="physics only, self-loop")
+    axes[1].axhline(physics["closed_loop"]["offset-free"]["iae"], color="k", lw=1, label="adaptive, physics only")
+    for (label, b), colour in zip(summary["baselines"].items(), ("tab:red", "tab:purple", "tab:green")):
+        axes[1].axhline(b["iae"], color=colour, lw=1, ls="--", label=label)
+    axes[0].set(xscale="log", yscale="log", xlabel="measured intervals", ylabel="MAE, % of the state box",
+                title=f"{summary['plant']}: model error on the real plant")
+    axes[1].set(xscale="log", yscale="log", xlabel="measured intervals", ylabel="IAE",
+                title=f"{summary['scenario']} on the real plant (offset-free preset)")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--plants", default=",".join(DEFAULT_PLANTS), help=f"of {', '.join(MISMATCH)}")
+    parser.add_argument("--out", default="results/mismatch")
+    parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1)), help="trainings at once (1 thread each)")
+    parser.add_argument("--adam-iters", type=int, default=6000)
+    parser.add_argument("--sizes", default="200,2000,20000")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--figures", default="docs/figures", help="where mismatch-PLANT.png goes ('' for none)")
+    parser.add_argument("--online-only", action="store_true", help="only the online mismatch (item 3)")
+    args = parser.parse_args(argv)
+    sizes = sorted(int(s) for s in args.sizes.split(","))
+    plants = [p for p in args.plants.split(",") if p]
+    unknown = [p for p in plants if p not in MISMATCH or p not in pinnpid.BUILTIN_PLANTS]
+    if unknown:
+        parser.error(f"unknown plant(s) {', '.join(unknown)} (known: {', '.join(p for p in MISMATCH if p in pinnpid.BUILTIN_PLANTS)})")
+    started = time.time()
+    for plant in plants:
+        case = MISMATCH[plant]
+        out = Path(args.out) / plant / f"adam{args.adam_iters}-seed{args.seed}"
+        print(f"{plant}: {case.description} -> {out}", flush=True)
+        summary = run_plant(case, out, sizes, args.adam_iters, args.jobs, args.seed, args.online_only)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+        table = markdown(summary)
+        (out / "table.md").write_text(table)
+        print(table, flush=True)
+        if args.figures and not args.online_only:
+            figure(summary, Path(args.figures) / f"mismatch-{plant}.png")
+    print(f"wall time {time.time() - started:.0f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
