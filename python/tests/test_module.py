@@ -10,7 +10,7 @@ from conftest import SOURCE_DIR, TEST_DATA
 from pinnpid.train import weight_file
 from pinnpid.train.physics import torch_dynamics
 
-PLANTS = [pinnpid.MassSpringDamper, pinnpid.TwoLinkManipulator, pinnpid.DcMotor]
+PLANTS = [pinnpid.MassSpringDamper, pinnpid.TwoLinkManipulator, pinnpid.DcMotor, pinnpid.TwoTank]
 
 
 def random_points(plant, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -63,7 +63,7 @@ def test_plant_constructor_refuses_unknown_names() -> None:
 
 def test_builtin_plants_come_from_their_registrations() -> None:
     """BUILTIN_PLANTS: what the trainer, the runner and the plots know of each built-in plant."""
-    assert sorted(pinnpid.BUILTIN_PLANTS) == ["dc-motor", "manipulator", "msd"]
+    assert sorted(pinnpid.BUILTIN_PLANTS) == ["dc-motor", "manipulator", "msd", "two-tank"]
     scenarios = []
     for name, info in pinnpid.BUILTIN_PLANTS.items():
         plant = info["class"]()
@@ -79,6 +79,7 @@ def test_builtin_plants_come_from_their_registrations() -> None:
     assert pinnpid.BUILTIN_PLANTS["manipulator"]["hidden_width"] == 64
     assert pinnpid.BUILTIN_PLANTS["msd"]["hidden_layers"] == 3
     assert pinnpid.BUILTIN_PLANTS["dc-motor"]["dt"] == 0.05
+    assert pinnpid.BUILTIN_PLANTS["two-tank"]["dt"] == 5.0
 
 
 def test_boxes_match_reference() -> None:

@@ -12,11 +12,12 @@
 #include "registrations/dc_motor.hpp"
 #include "registrations/manipulator.hpp"
 #include "registrations/msd.hpp"
+#include "registrations/two_tank.hpp"
 
 namespace pinnpid::scenarios {
 
 using BuiltinPlants = std::tuple<PlantRegistration<TwoLinkManipulator<double>>, PlantRegistration<MassSpringDamper<double>>,
-                                 PlantRegistration<DcMotor<double>>>;
+                                 PlantRegistration<DcMotor<double>>, PlantRegistration<TwoTank<double>>>;
 
 // fn(registration) for every built-in plant, in the order of BuiltinPlants.
 template <class Fn>

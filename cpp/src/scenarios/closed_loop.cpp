@@ -623,13 +623,13 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
   const RunOptions options = resolve_preset(sc, given);
   const std::string path = !options.model_path.empty() ? options.model_path
                                                         : std::string(PINNPID_SOURCE_DIR) + "/models/" + sc.plant + ".pinn";
-  // What the loop needs of the scenario's plant, from its registration.
   // The plant changes of the scenario and of the options, in time order (a stable sort: at
   // equal times the options' come after the scenario's).
   std::vector<PlantChange> changes = sc.plant_changes;
   changes.insert(changes.end(), options.plant_changes.begin(), options.plant_changes.end());
   std::stable_sort(changes.begin(), changes.end(),
                    [](const PlantChange& a, const PlantChange& b) { return a.time < b.time; });
+  // What the loop needs of the scenario's plant, from its registration.
   struct PlantParts {
     std::unique_ptr<LoopController> controller;
     // The simulated plant from t = 0 and after each of `changes` (each change applied on top of

@@ -22,7 +22,9 @@ namespace pinnpid::scenarios {
 //                  it has none) of the half-width of the plant's state box
 //   actuator-half  the plant receives the input clipped to half the input box
 //   payload        the plant changes at `start` for good: its registration's with_payload(1.2)
-//                  (manipulator: link-2 payload +20 %; MSD: mass +20 %)
+//                  (manipulator: link-2 payload +20 %; MSD: mass +20 %), made from the
+//                  registration's default parameters (not from RunOptions::plant_parameters;
+//                  RunOptions::plant_changes sets any parameters instead)
 //   budget-cut     the controller's per-step budget is cut to 10 % (deterministic: its iteration cap)
 struct Fault {
   std::string kind;

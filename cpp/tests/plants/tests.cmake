@@ -5,7 +5,8 @@ set(_pinnpid_plant_tests
   manipulator_simulation_test
   nkfb22_data_test
   simulator_errors_test
-  dc_motor_test)
+  dc_motor_test
+  two_tank_test)
 foreach(_test IN LISTS _pinnpid_plant_tests)
   pinnpid_add_gtest(pinnpid_${_test}
     SOURCES ${CMAKE_CURRENT_LIST_DIR}/${_test}.cpp
