@@ -31,6 +31,7 @@ checkpoint. Prints the markdown tables of docs/mismatch.md and writes one figure
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -44,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 import pinnpid
+from pinnpid.train.config import TrainConfig
 
 NOISE = 0.03              # multiplicative sensor noise on the measured data, as the scenarios' noise
 SAMPLES_PER_INTERVAL = 4  # the log samples the state 4 times per control interval
@@ -101,8 +103,8 @@ MISMATCH = {
         real_scale={"load_inertia": 1.3}, real_set={},
         description="load inertia +30 %; the nominal model has no Coulomb/Stribeck load friction "
                     "(preset without_friction)",
-        online_time=9.0, online_scale={"coulomb_torque": 2.0, "static_torque": 2.0},
-        online_description="load friction doubled (Coulomb and static torque x 2) at 9 s",
+        online_time=6.0, online_scale={"coulomb_torque": 2.0, "static_torque": 2.0},
+        online_description="load friction doubled (Coulomb and static torque x 2) at 6 s, with the second step",
         reference_span=((-1.5, 1.5),)),
     "two-tank": Mismatch(
         plant="two-tank", scenario="two-tank-levels", nominal_preset="", nominal={},
@@ -190,10 +192,32 @@ class Job:
     command: list = field(default_factory=list)
 
 
-def training_jobs(case: Mismatch, out: Path, sizes: list[int], adam_iters: int, seed: int) -> list[Job]:
-    base = [sys.executable, "-m", "pinnpid.train", "--plant", case.plant, "--threads", "1", "--seed", str(seed),
-            "--adam-iters", str(adam_iters), "--validate-every", str(max(100, adam_iters // 20)),
-            "--checkpoint-every", str(max(100, adam_iters // 20)), "--no-progress"]
+@dataclass(frozen=True)
+class Budget:
+    """The training budget every model of a plant gets."""
+
+    adam_iters: int
+    batch: int = 0          # data rows and fresh physics points per Adam step; 0: the trainer's (4096)
+    dtype: str = "float64"
+    seed: int = 0
+
+    def name(self) -> str:
+        return (f"adam{self.adam_iters}" + (f"-batch{self.batch}" if self.batch else "")
+                + (f"-{self.dtype}" if self.dtype != "float64" else "") + f"-seed{self.seed}")
+
+
+def data_physics_kind(lam: float) -> str:
+    return "data+physics" if lam == TrainConfig.lam_measured else f"data+physics, lam {lam:g}"
+
+
+def training_jobs(case: Mismatch, out: Path, sizes: list[int], budget: Budget,
+                  lams: tuple[float, ...] = (TrainConfig.lam_measured,)) -> list[Job]:
+    every = str(max(100, budget.adam_iters // 20))
+    base = [sys.executable, "-m", "pinnpid.train", "--plant", case.plant, "--threads", "1", "--seed", str(budget.seed),
+            "--adam-iters", str(budget.adam_iters), "--dtype", budget.dtype, "--validate-every", every,
+            "--checkpoint-every", every, "--no-progress"]
+    if budget.batch:
+        base += ["--data-batch", str(budget.batch), "--fresh-phys-batch", str(budget.batch)]
     if case.nominal_preset:
         base += ["--plant-preset", case.nominal_preset]
     if case.nominal:
@@ -202,7 +226,10 @@ def training_jobs(case: Mismatch, out: Path, sizes: list[int], adam_iters: int, 
     for size in sizes:
         data = str(out / "logs" / f"train-{size}.npz")
         jobs.append(Job("data", size, out / "models" / f"data-{size}.pinn", ["--data", data, "--lam-measured", "0"]))
-        jobs.append(Job("data+physics", size, out / "models" / f"data+physics-{size}.pinn", ["--data", data]))
+        for lam in lams:
+            name = "data+physics" + ("" if lam == TrainConfig.lam_measured else f"-lam{lam:g}")
+            jobs.append(Job(data_physics_kind(lam), size, out / "models" / f"{name}-{size}.pinn",
+                            ["--data", data, "--lam-measured", repr(lam)]))
     for job in jobs:
         job.command = base + ["--out", str(job.model)] + job.command
         if job.model.with_suffix(".run").joinpath("checkpoint.pt").exists():
@@ -287,9 +314,10 @@ def cached(path: Path, compute) -> dict:
 
 # --- the online mismatch -------------------------------------------------------------------------------
 
-def recovery(changed: dict, unchanged: dict, controlled: list[int], start: float, band: np.ndarray) -> float:
+def recovery(changed: dict, unchanged: dict, controlled: list[int], start: float, band: np.ndarray) -> tuple[float, float]:
     """From `start` until the excess error |e_changed| - |e_unchanged| of every controlled coordinate
-    stays within `band` up to the next reference change (or the end); NaN: never."""
+    stays within `band` up to the next reference change (or the end), NaN: never; and the largest
+    excess error (relative to the band) in that window."""
     t = changed["t"]
     error = lambda r: np.abs(r["reference"][:, controlled] - r["x"][:, controlled])
     excess = error(changed) - error(unchanged)
@@ -303,7 +331,7 @@ def recovery(changed: dict, unchanged: dict, controlled: list[int], start: float
             recovered = math.nan
         elif math.isnan(recovered):
             recovered = float(t[k] - start)
-    return recovered
+    return recovered, float(np.max(excess[window] / band))
 
 
 def online_mismatch(case: Mismatch) -> dict:
@@ -318,16 +346,21 @@ def online_mismatch(case: Mismatch) -> dict:
         unchanged = closed_loop(case, controller, **options)
         changed = closed_loop(case, controller, plant_changes=change, **options)
         reference = unchanged["reference"][:, controlled]
-        band = 0.02 * (reference.max(axis=0) - reference.min(axis=0)
-                       + np.abs(info["x0"][controlled] - reference[0]))
+        # 2 % of the scenario's largest reference excursion (the initial error included), on every coordinate.
+        span = np.max(reference.max(axis=0) - reference.min(axis=0) + np.abs(info["x0"][controlled] - reference[0]))
+        band = np.full(len(controlled), 0.02 * span)
         after = changed["t"] >= start - 1e-9
         statuses = {}
         for status in np.asarray(changed["status"])[after][:-1]:   # the last row is the end state
             statuses[status] = statuses.get(status, 0) + 1
         iae_after = float(np.sum(np.abs(changed["reference"][after][:, controlled]
                                         - changed["x"][after][:, controlled])) * info["dt"])
+        iae_after_unchanged = float(np.sum(np.abs(unchanged["reference"][after][:, controlled]
+                                                  - unchanged["x"][after][:, controlled])) * info["dt"])
+        recovered, worst = recovery(changed, unchanged, controlled, start, band)
         out[label] = {"iae": loop_metrics(changed)["iae"], "iae_unchanged": loop_metrics(unchanged)["iae"],
-                      "iae_after_change": iae_after, "recovery_s": recovery(changed, unchanged, controlled, start, band),
+                      "iae_after_change": iae_after, "iae_after_change_unchanged": iae_after_unchanged,
+                      "recovery_s": recovered, "max_excess_in_bands": worst,
                       "band": band.tolist(), "statuses_after_change": statuses,
                       "input_total_variation": loop_metrics(changed)["input_total_variation"]}
     return out
@@ -335,15 +368,15 @@ def online_mismatch(case: Mismatch) -> dict:
 
 # --- one plant -----------------------------------------------------------------------------------------
 
-def run_plant(case: Mismatch, out: Path, sizes: list[int], adam_iters: int, jobs: int, seed: int,
-              online_only: bool) -> dict:
+def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs: int, online_only: bool,
+              lams: tuple[float, ...] = (TrainConfig.lam_measured,)) -> dict:
     info = pinnpid.BUILTIN_PLANTS[case.plant]
     dt = info["dt"]
     lo, hi = info["class"]().state_box
     half = 0.5 * (hi - lo)
     summary: dict = {"plant": case.plant, "scenario": case.scenario, "mismatch": case.description,
                      "real_parameters": case.real_parameters(), "nominal_preset": case.nominal_preset,
-                     "nominal_parameters": case.nominal, "noise": NOISE, "sizes": sizes, "adam_iters": adam_iters}
+                     "nominal_parameters": case.nominal, "noise": NOISE, "sizes": sizes, "budget": dataclasses.asdict(budget)}
     summary["online"] = cached(out / "online.json", lambda: online_mismatch(case))
     if online_only:
         return summary
@@ -352,15 +385,15 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], adam_iters: int, jobs
     if not (logs / f"train-{max(sizes)}.npz").exists() or not (logs / "test.npz").exists():
         logs.mkdir(parents=True, exist_ok=True)
         started = time.time()
-        train = log_real_plant(case, max(sizes), seed=seed + 1, noise=NOISE)
-        test = log_real_plant(case, TEST_INTERVALS, seed=seed + 2, noise=0.0)
+        train = log_real_plant(case, max(sizes), seed=budget.seed + 1, noise=NOISE)
+        test = log_real_plant(case, TEST_INTERVALS, seed=budget.seed + 2, noise=0.0)
         np.savez(logs / "test.npz", starts=test["starts"], inputs=test["inputs"], ends=test["ends"])
         for size in sizes:
             np.savez(logs / f"train-{size}.npz", **first_intervals(train["rows"], size))
         print(f"  logs of the real plant in {time.time() - started:.0f} s", flush=True)
     test = dict(np.load(logs / "test.npz"))
 
-    pending = training_jobs(case, out, sizes, adam_iters, seed)
+    pending = training_jobs(case, out, sizes, budget, lams)
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         walls = list(pool.map(run_training, pending))
 
@@ -413,14 +446,15 @@ def markdown(summary: dict) -> str:
         lines.append("")
     online = summary["online"]
     lines += [f"Online mismatch, {online['change']} (committed model, not retrained):", "",
-              "| controller | IAE unchanged plant | IAE with the change | IAE after the change | recovery [s] | "
-              "statuses after the change |", "| --- | --- | --- | --- | --- | --- |"]
+              f"| controller | IAE from {fmt(online['time'])} s, unchanged plant | IAE from then, changed plant | "
+              "max excess error (bands) | recovery [s] | statuses after the change |",
+              "| --- | --- | --- | --- | --- | --- |"]
     for label, r in online.items():
         if not isinstance(r, dict):
             continue
         statuses = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses_after_change"].items()))
-        lines.append(f"| {label} | {fmt(r['iae_unchanged'])} | {fmt(r['iae'])} | {fmt(r['iae_after_change'])} | "
-                     f"{fmt(r['recovery_s'])} | {statuses} |")
+        lines.append(f"| {label} | {fmt(r['iae_after_change_unchanged'])} | {fmt(r['iae_after_change'])} | "
+                     f"{fmt(r['max_excess_in_bands'], 2)} | {fmt(r['recovery_s'])} | {statuses} |")
     return "\n".join(lines) + "\n"
 
 
@@ -430,16 +464,22 @@ def figure(summary: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    sizes = summary["sizes"]
     physics = next(m for m in summary["models"] if m["kind"] == "physics")
-    for kind, style in (("data", "s--"), ("data+physics", "o-")):
+    kinds = [k for k in dict.fromkeys(m["kind"] for m in summary["models"]) if k != "physics"]
+    for kind, style, colour in zip(kinds, ("s--", "o-", "^-.", "v:", "d-"), ("tab:blue", "tab:orange", "tab:cyan",
+                                                                           "tab:olive", "tab:brown")):
         rows = [m for m in summary["models"] if m["kind"] == kind]
-        axes[0].plot(sizes, [100 * m["accuracy"]["one_interval_relative"] for m in rows], style, label=f"{kind}, one interval")
-        axes[0].plot(sizes, [100 * m["accuracy"]["self_loop_relative"] for m in rows], style, alpha=0.5,
+        sizes = [m["size"] for m in rows]
+        axes[0].plot(sizes, [100 * m["accuracy"]["one_interval_relative"] for m in rows], style, color=colour,
+                     label=f"{kind}, one interval")
+        axes[0].plot(sizes, [100 * m["accuracy"]["self_loop_relative"] for m in rows], style, color=colour, alpha=0.4,
                      label=f"{kind}, 20-step self-loop")
-        axes[1].plot(sizes, [m["closed_loop"]["offset-free"]["iae"] for m in rows], style, label=f"adaptive, {kind}")
+        axes[1].plot(sizes, [m["closed_loop"]["offset-free"]["iae"] for m in rows], style, color=colour,
+                     label=f"adaptive, {kind}")
     axes[0].axhline(100 * physics["accuracy"]["one_interval_relative"], color="k", lw=1, label="physics only, one interval")
     axes[0].axhline(100 * physics["accuracy"]["self_loop_relative"], color="k", lw=1, ls=":", label="physics only, self-loop")
+    axes[0].axhline(100 * summary["nominal_equations"]["one_interval_relative"], color="tab:gray", lw=1, ls="-.",
+                    label="nominal equations, one interval")
     axes[1].axhline(physics["closed_loop"]["offset-free"]["iae"], color="k", lw=1, label="adaptive, physics only")
     for (label, b), colour in zip(summary["baselines"].items(), ("tab:red", "tab:purple", "tab:green")):
         axes[1].axhline(b["iae"], color=colour, lw=1, ls="--", label=label)
@@ -462,10 +502,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="results/mismatch")
     parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1)), help="trainings at once (1 thread each)")
     parser.add_argument("--adam-iters", type=int, default=6000)
+    parser.add_argument("--batch", type=int, default=0, help="data rows and physics points per Adam step (0: the trainer's)")
+    parser.add_argument("--dtype", default="float64", choices=("float64", "float32"))
     parser.add_argument("--sizes", default="200,2000,20000")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--figures", default="docs/figures", help="where mismatch-PLANT.png goes ('' for none)")
     parser.add_argument("--online-only", action="store_true", help="only the online mismatch (item 3)")
+    parser.add_argument("--lam-measured", default=repr(TrainConfig.lam_measured),
+                        help="physics weights of the data + physics models, comma-separated (the loss balance)")
     args = parser.parse_args(argv)
     sizes = sorted(int(s) for s in args.sizes.split(","))
     plants = [p for p in args.plants.split(",") if p]
@@ -475,9 +519,11 @@ def main(argv: list[str] | None = None) -> int:
     started = time.time()
     for plant in plants:
         case = MISMATCH[plant]
-        out = Path(args.out) / plant / f"adam{args.adam_iters}-seed{args.seed}"
+        budget = Budget(args.adam_iters, args.batch, args.dtype, args.seed)
+        out = Path(args.out) / plant / budget.name()
         print(f"{plant}: {case.description} -> {out}", flush=True)
-        summary = run_plant(case, out, sizes, args.adam_iters, args.jobs, args.seed, args.online_only)
+        lams = tuple(float(v) for v in args.lam_measured.split(","))
+        summary = run_plant(case, out, sizes, budget, args.jobs, args.online_only, lams)
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
         table = markdown(summary)
         (out / "table.md").write_text(table)

@@ -1,0 +1,87 @@
+"""tools/mismatch_experiment.py's pieces on the MSD: the logs come from the real plant with the
+stated noise, the accuracy metrics tell a matching model from a mismatched one, and recovery is
+measured where it should be. (The experiment itself trains for hours: docs/mismatch.md.)"""
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import math
+import sys
+
+import numpy as np
+import pytest
+
+import pinnpid
+from conftest import SOURCE_DIR
+
+spec = importlib.util.spec_from_file_location("mismatch_experiment", SOURCE_DIR / "tools" / "mismatch_experiment.py")
+mismatch = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = mismatch   # its dataclasses look their module up
+spec.loader.exec_module(mismatch)
+
+MSD = mismatch.MISMATCH["msd"]
+DT = pinnpid.BUILTIN_PLANTS["msd"]["dt"]
+LO, HI = pinnpid.MassSpringDamper().state_box
+HALF = 0.5 * (HI - LO)
+
+
+def test_every_case_names_real_parameters_of_its_plant() -> None:
+    for name, case in mismatch.MISMATCH.items():
+        if name not in pinnpid.BUILTIN_PLANTS:
+            pytest.skip(f"plant {name} is not built in (yet)")
+        params = pinnpid.BUILTIN_PLANTS[name]["class"]().params
+        assert set(case.real_parameters()) <= set(params), name
+        assert set(mismatch.scaled(name, case.online_scale)) <= set(params), name
+        # The nominal model given to training is a plant the module builds.
+        pinnpid.BUILTIN_PLANTS[name]["class"](preset=case.nominal_preset or None, **case.nominal)
+        assert case.scenario in pinnpid.BUILTIN_PLANTS[name]["scenarios"]
+
+
+def test_the_log_is_the_real_plant_measured_with_the_stated_noise() -> None:
+    log = mismatch.log_real_plant(MSD, 400, seed=1, noise=mismatch.NOISE)
+    per = mismatch.SAMPLES_PER_INTERVAL
+    rows, starts, inputs, ends = log["rows"], log["starts"], log["inputs"], log["ends"]
+    assert rows["t"].shape == (400 * per,) and rows["x0"].shape == (400 * per, 2) and rows["x"].shape == (400 * per, 2)
+    np.testing.assert_allclose(rows["t"][:per], DT * np.arange(1, per + 1) / per)
+    # Noise-free transitions of the real plant (mass 1.3, damping 0.3), not the nominal one.
+    real = pinnpid.MassSpringDamper(**MSD.real_parameters())
+    for k in (0, 123, 399):
+        np.testing.assert_allclose(pinnpid.simulate_zoh(real, starts[k], inputs[k], [DT])[-1], ends[k], atol=1e-9)
+    assert np.all(inputs >= -1.0) and np.all(inputs <= 1.0)
+    # 3 % multiplicative noise on the measured rows: the relative deviation has a std of 0.03.
+    big = np.abs(starts) > 0.05
+    relative = rows["x0"][::per][big] / starts[big] - 1.0
+    assert 0.025 < np.std(relative) < 0.035
+    assert mismatch.first_intervals(rows, 100)["x"].shape == (100 * per, 2)
+
+
+def test_accuracy_tells_a_matching_model_from_a_mismatched_one() -> None:
+    model = SOURCE_DIR / "models" / "msd.pinn"
+    own = dataclasses.replace(MSD, real_scale={}, real_set={})   # the plant the committed model was trained on
+    matching = mismatch.model_accuracy(model, mismatch.log_real_plant(own, 300, seed=2, noise=0.0), DT, HALF)
+    mismatched = mismatch.model_accuracy(model, mismatch.log_real_plant(MSD, 300, seed=2, noise=0.0), DT, HALF)
+    print(f"committed MSD model, one interval / self-loop, % of the box: own plant "
+          f"{100 * matching['one_interval_relative']:.3g} / {100 * matching['self_loop_relative']:.3g}, "
+          f"real plant {100 * mismatched['one_interval_relative']:.3g} / {100 * mismatched['self_loop_relative']:.3g}")
+    assert matching["self_loop_windows"] >= 10
+    assert matching["one_interval_relative"] < 1e-3
+    assert mismatched["one_interval_relative"] > 5 * matching["one_interval_relative"]
+    assert mismatched["self_loop_relative"] > 5 * matching["self_loop_relative"]
+    # The nominal equations score zero against themselves.
+    test = mismatch.log_real_plant(own, 50, seed=3, noise=0.0)
+    assert mismatch.nominal_accuracy(own, test, DT, HALF)["one_interval_relative"] < 1e-9
+
+
+def test_recovery_starts_at_the_change_and_ends_at_the_next_step() -> None:
+    t = np.arange(0.0, 10.0, 0.5)
+    reference = np.where(t < 8.0, 1.0, 0.0)[:, None]
+    unchanged = {"t": t, "reference": reference, "x": reference.copy()}
+    x = reference.copy()
+    x[(t >= 3.0) & (t < 5.0)] += 0.5        # off by 0.5 from 3 s to 4.5 s, then back
+    x[t >= 9.0] += 0.5                      # after the next step: not this change's recovery
+    changed = {"t": t, "reference": reference, "x": x}
+    recovered, worst = mismatch.recovery(changed, unchanged, [0], 2.0, np.array([0.1]))
+    assert recovered == 3.0 and worst == pytest.approx(5.0)
+    x[t >= 3.0] += 0.5                      # never back before the step at 8 s
+    recovered, _ = mismatch.recovery(changed, unchanged, [0], 2.0, np.array([0.1]))
+    assert math.isnan(recovered)
