@@ -474,19 +474,19 @@ def figure(summary: dict, path: Path) -> None:
                      label=f"{kind}, one interval")
         axes[0].plot(sizes, [100 * m["accuracy"]["self_loop_relative"] for m in rows], style, color=colour, alpha=0.4,
                      label=f"{kind}, 20-step self-loop")
-        axes[1].plot(sizes, [m["closed_loop"]["offset-free"]["iae"] for m in rows], style, color=colour,
+        axes[1].plot(sizes, [m["closed_loop"]["paper"]["iae"] for m in rows], style, color=colour,
                      label=f"adaptive, {kind}")
     axes[0].axhline(100 * physics["accuracy"]["one_interval_relative"], color="k", lw=1, label="physics only, one interval")
     axes[0].axhline(100 * physics["accuracy"]["self_loop_relative"], color="k", lw=1, ls=":", label="physics only, self-loop")
     axes[0].axhline(100 * summary["nominal_equations"]["one_interval_relative"], color="tab:gray", lw=1, ls="-.",
                     label="nominal equations, one interval")
-    axes[1].axhline(physics["closed_loop"]["offset-free"]["iae"], color="k", lw=1, label="adaptive, physics only")
+    axes[1].axhline(physics["closed_loop"]["paper"]["iae"], color="k", lw=1, label="adaptive, physics only")
     for (label, b), colour in zip(summary["baselines"].items(), ("tab:red", "tab:purple", "tab:green")):
         axes[1].axhline(b["iae"], color=colour, lw=1, ls="--", label=label)
     axes[0].set(xscale="log", yscale="log", xlabel="measured intervals", ylabel="MAE, % of the state box",
                 title=f"{summary['plant']}: model error on the real plant")
     axes[1].set(xscale="log", yscale="log", xlabel="measured intervals", ylabel="IAE",
-                title=f"{summary['scenario']} on the real plant (offset-free preset)")
+                title=f"{summary['scenario']}, real plant (preset paper)")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)

@@ -41,6 +41,13 @@ void check_registration() {
   EXPECT_EQ(Registration::input_names().size(), std::size_t{m});
   ASSERT_EQ(Registration::controlled().size(), std::size_t{m});
   for (int c : Registration::controlled()) EXPECT_TRUE(c >= 0 && c < n) << c;
+  // AdaptivePid's per-coordinate PID drives state coordinate i with input i
+  // (GainStructure::kPerCoordinate), and the runner passes controlled() to the metrics only: a
+  // registration whose input i acts on another coordinate must order its state so.
+  for (int i = 0; i < m; ++i) {
+    EXPECT_EQ(Registration::controlled()[static_cast<std::size_t>(i)], i)
+        << Registration::Plant::name() << ": input " << i << " must act on state coordinate " << i;
+  }
   EXPECT_EQ(Registration::gain_names().size(), std::size_t{3 * m});
 
   // The committed model is the registered architecture, interval and plant.
