@@ -28,6 +28,7 @@ set_tests_properties(PinnpidSim.RejectsUnknownController PROPERTIES
 
 # The paper's results with the committed models (deterministic, about a minute in total).
 pinnpid_add_gtest(pinnpid_paper_results_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/paper_results_test.cpp
+                  ${CMAKE_CURRENT_LIST_DIR}/later_plants_results_test.cpp
                   LIBS pinnpid_scenarios)
 
 pinnpid_add_gtest(pinnpid_fault_injection_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/fault_injection_test.cpp

@@ -1,0 +1,72 @@
+// Closed-loop bounds of the plants added after the paper's two (docs/plants.md), with their
+// committed models in deterministic mode: the adaptive controller (a fixed iteration count per
+// step, ITERATIONS, about what its default budget allows) against the PIDs it would replace on
+// the same CVODE plant. Bounds leave margin over what the committed models reach (printed).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <string>
+
+#include "closed_loop.hpp"
+
+namespace {
+
+using namespace pinnpid::scenarios;
+
+// Adam iterations per step: the dc-motor's 5 ms budget allows about 190 on this
+// project's 2-core machine; the two-tank scenarios stop at their own 300 first.
+constexpr int kDcMotorIterations = 200;
+constexpr int kTwoTankIterations = 300;
+
+double iae_of(const std::string& scenario, const std::string& controller, RunResult* kept = nullptr) {
+  RunOptions options;
+  options.controller = controller;
+  options.deterministic = true;
+  options.max_iterations = scenario.rfind("dc-motor", 0) == 0 ? kDcMotorIterations : kTwoTankIterations;
+  RunResult r = run_scenario(find_scenario(scenario), options);
+  double iae = 0.0;
+  for (const CoordinateMetrics& c : r.metrics.coordinates) iae += c.iae;
+  std::printf("%s / %s: IAE %.4g, input total variation %.4g\n", scenario.c_str(), controller.c_str(), iae,
+              r.metrics.input_total_variation.at(0));
+  if (kept) *kept = std::move(r);
+  return iae;
+}
+
+// Every applied input finite and inside the scenario's box.
+void expect_admissible_inputs(const RunResult& r) {
+  const Scenario& sc = find_scenario(r.scenario);
+  for (std::size_t k = 0; k + 1 < r.rows.size(); ++k) {
+    const Eigen::VectorXd& u = r.rows[k].input;
+    ASSERT_TRUE(u.allFinite()) << "step " << k;
+    ASSERT_TRUE((u.array() >= sc.input_lower.array()).all() && (u.array() <= sc.input_upper.array()).all())
+        << "step " << k;
+  }
+}
+
+TEST(LaterPlantResults, DcMotorServoAdaptiveMatchesTheTunedPid) {
+  RunResult adaptive_run;
+  const double adaptive = iae_of("dc-motor-servo", "adaptive", &adaptive_run);
+  expect_admissible_inputs(adaptive_run);
+  EXPECT_LE(adaptive, 0.5 * iae_of("dc-motor-servo", "fixed"));  // the SIMC PID's friction hunting
+  EXPECT_LE(adaptive, 1.05 * iae_of("dc-motor-servo", "tuned"));
+}
+
+TEST(LaterPlantResults, TwoTankLevelsAdaptiveMatchesTheTunedPid) {
+  RunResult adaptive_run;
+  const double adaptive = iae_of("two-tank-levels", "adaptive", &adaptive_run);
+  expect_admissible_inputs(adaptive_run);
+  EXPECT_LE(adaptive, 0.7 * iae_of("two-tank-levels", "fixed"));
+  EXPECT_LE(adaptive, 1.1 * iae_of("two-tank-levels", "tuned"));
+}
+
+TEST(LaterPlantResults, TwoTankDisturbanceAdaptiveRejectsTheInflowBetterThanTheSimcPid) {
+  RunResult adaptive_run;
+  const double adaptive = iae_of("two-tank-disturbance", "adaptive", &adaptive_run);
+  expect_admissible_inputs(adaptive_run);
+  EXPECT_LE(adaptive, 0.5 * iae_of("two-tank-disturbance", "fixed"));
+  // Not bounded against the tuned PID: the adaptive controller leaves an offset under the
+  // inflow its model does not know (docs/results.md, the two-tank table).
+}
+
+}  // namespace
