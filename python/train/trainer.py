@@ -45,26 +45,14 @@ def parameter_digest(model: torch.nn.Module) -> str:
     return h.hexdigest()
 
 
-def parse_plant_parameters(text: str) -> dict[str, float]:
-    """ "NAME=VALUE,..." -> {NAME: VALUE}; an item without "=" or a value that is no number is refused by name."""
-    values: dict[str, float] = {}
-    for item in filter(None, (part.strip() for part in text.split(","))):
-        name, sep, value = item.partition("=")
-        if not sep or not name:
-            raise ValueError(f"plant parameters {text!r}: expected NAME=VALUE[,NAME=VALUE...], got {item!r}")
-        try:
-            values[name] = float(value)
-        except ValueError:
-            raise ValueError(f"plant parameters {text!r}: the value of {name!r} is not a number") from None
-    return values
-
-
 def make_plant(system: str, preset: str = "", parameters: str = ""):
     """A built-in plant by name (pinnpid.BUILTIN_PLANTS), from its defaults or a preset with named
     parameters set, or a user's Plant from "FILE.py:NAME" (whose parameters are its file's)."""
     builtin = pinnpid.BUILTIN_PLANTS.get(system)
     if builtin is not None:
-        return builtin["class"](preset=preset or None, **parse_plant_parameters(parameters))
+        # The format of pinnpid-sim --plant-parameters, parsed by the same C++ function.
+        named = pinnpid.parse_plant_parameters(parameters) if parameters else {}
+        return builtin["class"](preset=preset or None, **named)
     if preset or parameters:
         raise ValueError(f"plant {system!r}: --plant-preset and --plant-parameters apply to built-in plants only "
                          "(a user plant's parameters are in its file)")

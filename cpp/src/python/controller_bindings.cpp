@@ -477,6 +477,16 @@ void bind_controller(py::module_& mod) {
            "Manual mode: apply `input`; the integral tracks it for a bumpless return.")
       .def("set_automatic", &ControllerHandle::set_automatic, "Back to automatic.");
 
+  mod.def(
+      "parse_plant_parameters",
+      [](const std::string& text) {
+        py::dict out;
+        for (const auto& [name, value] : pinnpid::scenarios::parse_plant_parameters(text)) out[py::str(name)] = value;
+        return out;
+      },
+      py::arg("text"),
+      "'NAME=VALUE[,NAME=VALUE...]' -> {NAME: VALUE}, as pinnpid-sim --plant-parameters reads it; ValueError "
+      "naming the item that is not of that form.");
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "

@@ -155,9 +155,8 @@ typename Registration::Plant::Params params_from(const std::optional<std::string
       throw py::value_error(std::string(Registration::kClassName) + ": parameter '" + name + "' must be finite");
     }
     if (!pinnpid::set_named_value(params, name, number)) {
-      std::string known;
-      for (const auto& entry : pinnpid::named_values(Params{})) known += (known.empty() ? "" : ", ") + entry.first;
-      throw py::type_error(std::string(Registration::kClassName) + ": unknown parameter '" + name + "' (" + known + ")");
+      throw py::type_error(std::string(Registration::kClassName) + ": unknown parameter '" + name + "' (" +
+                           pinnpid::parameter_names(Params{}) + ")");
     }
   }
   return params;

@@ -380,10 +380,8 @@ typename Plant::Params with_parameters(typename Plant::Params params,
       throw std::invalid_argument("plant " + std::string(Plant::name()) + ": parameter '" + name + "' must be finite");
     }
     if (!set_named_value(params, name, value)) {
-      std::string known;
-      for (const auto& entry : named_values(params)) known += (known.empty() ? "" : ", ") + entry.first;
-      throw std::invalid_argument("plant " + std::string(Plant::name()) + ": unknown parameter '" + name + "' (" + known +
-                                  ")");
+      throw std::invalid_argument("plant " + std::string(Plant::name()) + ": unknown parameter '" + name + "' (" +
+                                  parameter_names(params) + ")");
     }
   }
   return params;

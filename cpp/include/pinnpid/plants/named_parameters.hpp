@@ -16,6 +16,14 @@ std::vector<std::pair<std::string, double>> named_values(const Params& params) {
   return values;
 }
 
+// Every parameter name of `params`, comma-separated (for the message that refuses an unknown one).
+template <class Params>
+std::string parameter_names(const Params& params) {
+  std::string names;
+  for (const auto& entry : named_values(params)) names += (names.empty() ? "" : ", ") + entry.first;
+  return names;
+}
+
 // Sets the parameter called `name`; false if `params` has none of that name.
 template <class Params>
 bool set_named_value(Params& params, const std::string& name, double value) {
