@@ -9,6 +9,8 @@ include(GoogleTest)
 # CI_SANITIZE: also built and run under ASan + UBSan by Sanitizers.CoreSuitesUnderAsanAndUbsan
 # (integration/tests.cmake), labelled "ci_sanitize"; the binary is listed in the global
 # property PINNPID_CI_SANITIZE_TARGETS.
+# Every other binary (neither TIMING nor CI_SANITIZE) is listed in PINNPID_BASELINE_ISA_TARGETS:
+# what BaselineIsa.* builds and runs without ISA flags (integration/tests.cmake).
 function(pinnpid_add_gtest name)
   cmake_parse_arguments(ARG "TIMING;CI_SANITIZE" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
@@ -24,6 +26,7 @@ function(pinnpid_add_gtest name)
     set_property(GLOBAL APPEND PROPERTY PINNPID_CI_SANITIZE_TARGETS ${name})
   else()
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+    set_property(GLOBAL APPEND PROPERTY PINNPID_BASELINE_ISA_TARGETS ${name})
   endif()
 endfunction()
 

@@ -34,7 +34,11 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
 endif()
 
 # The same project in build trees of their own (nested_suite_test.cmake), where the main
-# build cannot show it:
+# build cannot show it. Both trees compile without ISA flags (baseline x86-64: SSE2, no AVX, no
+# FMA contraction: the build a user who sets no flags or ships a generic binary gets), and
+# between them they build every C++ test binary once: the core ones (CI_SANITIZE) in the
+# sanitized tree, the rest (PINNPID_BASELINE_ISA_TARGETS) in the other. A binary built in both
+# would be the largest part of CI's time.
 cmake_host_system_information(RESULT _pinnpid_cores QUERY NUMBER_OF_LOGICAL_CORES)
 function(pinnpid_add_nested_suite name work_dir configure sanitize targets ctest_args)
   add_test(NAME ${name}
@@ -46,20 +50,31 @@ function(pinnpid_add_nested_suite name work_dir configure sanitize targets ctest
   # and the whole suite took 36.5 min instead of 31.5.
   set_tests_properties(${name} PROPERTIES TIMEOUT 3000)
 endfunction()
-set(_pinnpid_nested_common "PINNPID_BUILD_PYTHON=OFF,PINNPID_BUILD_BENCH=OFF,PINNPID_BUILD_BASELINES=${PINNPID_BUILD_BASELINES},PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}")
+function(pinnpid_nested_targets property out)
+  get_property(_targets GLOBAL PROPERTY ${property})
+  string(REPLACE ";" "," _targets "${_targets}")
+  set(${out} "${_targets}" PARENT_SCOPE)
+endfunction()
+set(_pinnpid_nested_common "PINNPID_ARCH_FLAGS=,PINNPID_BUILD_PYTHON=OFF,PINNPID_BUILD_BENCH=OFF,PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}")
 if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
-  # - the C++ suite for baseline x86-64 (no ISA flags: SSE2, no AVX, no FMA contraction), the
-  #   build a user who sets no flags or ships a generic binary gets. Left out there: the timing
-  #   tests (their bounds are for the main build) and the tests that build their own binaries.
+  # - the C++ suite without ISA flags, less the core binaries (run in the sanitized tree below,
+  #   also without ISA flags), the timing tests (their bounds are for the main build), the tests
+  #   that build their own binaries, and the torch fixture check (Python: no ISA flags to drop).
+  #   `_NOT_BUILT` are the placeholders gtest_discover_tests registers for the binaries this
+  #   tree does not build.
   if(PINNPID_RESOLVED_ARCH_FLAGS AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
-    pinnpid_add_nested_suite(BaselineIsa.CppSuitePassesWithoutArchFlags baseline-isa
-      "CMAKE_BUILD_TYPE=Release,PINNPID_ARCH_FLAGS=,${_pinnpid_nested_common}" "" ""
-      "-LE,timing,-E,consumer_project|WeightFileFuzzer|ThreadSanitizer|Embedded\\.")
+    pinnpid_nested_targets(PINNPID_BASELINE_ISA_TARGETS _pinnpid_baseline_targets)
+    pinnpid_add_nested_suite(BaselineIsa.SuitesBeyondTheCoreWithoutArchFlags baseline-isa
+      "CMAKE_BUILD_TYPE=Release,PINNPID_BUILD_BASELINES=${PINNPID_BUILD_BASELINES},${_pinnpid_nested_common}" "" "${_pinnpid_baseline_targets}"
+      "-LE,timing|ci_sanitize,-E,consumer_project|WeightFileFuzzer|ThreadSanitizer|Embedded\\.|MlpFixtures|_NOT_BUILT")
   endif()
   # - the controller (its fault-handling tests included), weight-file and MLP suites under ASan +
-  #   UBSan (the binaries marked CI_SANITIZE), within CI's time. The closed-loop fault injection
-  #   is left out here (15 CPU minutes instrumented, with CVODE); tools/test.sh --sanitize runs
-  #   the whole C++ suite so.
+  #   UBSan (the binaries marked CI_SANITIZE), within CI's time. They need neither the plants
+  #   (SUNDIALS) nor Ipopt, so the tree configures without them. Compiled with clang where there
+  #   is one: the instrumented controller tests compile 2.2x faster than with g++ (measured on
+  #   fault_handling_test.cpp, 100 s against 219 s). The closed-loop fault injection is left out
+  #   here (15 CPU minutes instrumented, with CVODE); tools/test.sh --sanitize runs the whole C++
+  #   suite so.
   # - `pip install .`: the wheel, built without Ipopt (PINNPID_BUILD_BASELINES=OFF: training and
   #   the controller need only the plants and CVODE), installed into a fresh virtual environment
   #   outside the tree, where a smoke script and the pytest suite run on it (wheel_test.py).
@@ -70,9 +85,13 @@ if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
     set_tests_properties(Wheel.InstallsIntoAFreshEnvironmentWithoutIpopt PROPERTIES
       ENVIRONMENT "PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}" TIMEOUT 3000)
   endif()
-  get_property(_pinnpid_sanitize_targets GLOBAL PROPERTY PINNPID_CI_SANITIZE_TARGETS)
-  string(REPLACE ";" "," _pinnpid_sanitize_targets "${_pinnpid_sanitize_targets}")
-  pinnpid_add_nested_suite(Sanitizers.CoreSuitesUnderAsanAndUbsan sanitize-core
-    "CMAKE_BUILD_TYPE=RelWithDebInfo,${_pinnpid_nested_common}" "address,undefined"
-    "${_pinnpid_sanitize_targets}" "-L,ci_sanitize")
+  pinnpid_nested_targets(PINNPID_CI_SANITIZE_TARGETS _pinnpid_sanitize_targets)
+  find_program(PINNPID_SANITIZER_CXX NAMES clang++ DOC "C++ compiler of the sanitized nested tree (default: the main build's)")
+  set(_pinnpid_sanitize_configure
+    "CMAKE_BUILD_TYPE=RelWithDebInfo,PINNPID_BUILD_PLANTS=OFF,PINNPID_BUILD_BASELINES=OFF,${_pinnpid_nested_common}")
+  if(PINNPID_SANITIZER_CXX)
+    string(APPEND _pinnpid_sanitize_configure ",CMAKE_CXX_COMPILER=${PINNPID_SANITIZER_CXX}")
+  endif()
+  pinnpid_add_nested_suite(Sanitizers.CoreSuitesUnderAsanAndUbsanWithoutArchFlags sanitize-core
+    "${_pinnpid_sanitize_configure}" "address,undefined" "${_pinnpid_sanitize_targets}" "-L,ci_sanitize")
 endif()

@@ -47,6 +47,7 @@ target_link_libraries(pinnpid_mlp_no_exceptions PRIVATE pinnpid::pinnpid pinnpid
 target_compile_options(pinnpid_mlp_no_exceptions PRIVATE -fno-exceptions -fno-rtti)
 target_compile_definitions(pinnpid_mlp_no_exceptions PRIVATE PINNPID_NO_FILE_IO)
 add_test(NAME MlpNoExceptions.GeneratedFloatHeaderPassesTestVector COMMAND pinnpid_mlp_no_exceptions)
+set_property(GLOBAL APPEND PROPERTY PINNPID_BASELINE_ISA_TARGETS pinnpid_mlp_no_exceptions pinnpid-weights-to-header)
 
 # The committed fixtures are what the Python generator produces (needs the project's venv).
 set(_pinnpid_venv_python ${PROJECT_SOURCE_DIR}/.venv/bin/python)

@@ -13,6 +13,7 @@ find_package(Threads REQUIRED)
 add_executable(pinnpid_concurrency_check ${CMAKE_CURRENT_LIST_DIR}/concurrency/concurrency_check.cpp)
 target_include_directories(pinnpid_concurrency_check PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 target_link_libraries(pinnpid_concurrency_check PRIVATE pinnpid::pinnpid pinnpid_project_flags Threads::Threads)
+set_property(GLOBAL APPEND PROPERTY PINNPID_BASELINE_ISA_TARGETS pinnpid_concurrency_check)
 add_test(NAME Concurrency.TwoThreadsMatchSequential
          COMMAND pinnpid_concurrency_check ${PROJECT_SOURCE_DIR}/models/manipulator.pinn 200)
 add_test(NAME Concurrency.TwoThreadsUnderThreadSanitizer
@@ -26,6 +27,7 @@ set_tests_properties(Concurrency.TwoThreadsUnderThreadSanitizer PROPERTIES TIMEO
 add_executable(pinnpid_soak ${CMAKE_CURRENT_LIST_DIR}/soak.cpp)
 target_include_directories(pinnpid_soak PRIVATE ${PROJECT_SOURCE_DIR}/cpp/tests)
 target_link_libraries(pinnpid_soak PRIVATE pinnpid::pinnpid pinnpid_project_flags)
+set_property(GLOBAL APPEND PROPERTY PINNPID_BASELINE_ISA_TARGETS pinnpid_soak)
 add_test(NAME Soak.TwentyThousandStepsWithFaults
          COMMAND pinnpid_soak ${PROJECT_SOURCE_DIR}/models/manipulator.pinn 20000 7)
 set_tests_properties(Soak.TwentyThousandStepsWithFaults PROPERTIES TIMEOUT 600)

@@ -2,6 +2,7 @@
 pinnpid_add_gtest(pinnpid_scenario_tests SOURCES ${CMAKE_CURRENT_LIST_DIR}/scenario_runner_test.cpp
                   ${CMAKE_CURRENT_LIST_DIR}/plant_registration_test.cpp LIBS pinnpid_scenarios)
 add_test(NAME PinnpidSim.HelpListsEveryScenario COMMAND pinnpid-sim --help)
+set_property(GLOBAL APPEND PROPERTY PINNPID_BASELINE_ISA_TARGETS pinnpid-sim)
 set_tests_properties(PinnpidSim.HelpListsEveryScenario PROPERTIES
   PASS_REGULAR_EXPRESSION "manipulator-regulation.*manipulator-servo.*msd-servo.*msd-servo-stable.*msd-frozen-disturbance.*msd-frozen-disturbance-stable")
 # --realtime stops with the reason where it cannot do what it was asked (never a silent fallback).
