@@ -21,7 +21,8 @@ data carry 3 % sensor noise. Steps:
    closed-loop IAE, settling and input total variation of the adaptive controller (deterministic,
    100 iterations per step; presets paper and offset-free) on the real plant in the plant's servo
    scenario, beside the fixed PID, the grid-tuned PID and the exact-model MPC (nominal-mpc
-   predicting with the real plant's parameters);
+   predicting with the real plant's parameters); per data size, the model that the trainer's
+   held-out score (noisy measured rows) would pick, beside the best on the test log;
 4. the online mismatch: the plant changes during the scenario (ONLINE below), the committed model
    is not retrained: IAE, recovery time and the controller's statuses against the fixed PID.
 Every piece is cached under --out (logs .npz, models .pinn with their training report, each
@@ -414,9 +415,30 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
                                                                           plant_parameters=real, preset=p)))
                  for preset in ("paper", "offset-free")}
         models.append({"kind": job.kind, "size": job.size, "model": str(job.model), "train_wall_s": wall,
-                       "accuracy": accuracy, "closed_loop": loops})
+                       "accuracy": accuracy, "closed_loop": loops, "held_out": held_out_error(job.model)})
     summary["models"] = models
     return summary
+
+
+def held_out_error(model: Path) -> float | None:
+    """The trainer's score on its held-out measured rows (noisy, as measured), as the mean over
+    coordinates of MAE / half-width of the state box (the test log's unit); None without data."""
+    held = json.loads(model.with_suffix(".json").read_text())["validation"].get("held_out_measured")
+    return None if not held else 2.0 * float(np.mean(held["mae_of_box_width"]))
+
+
+def selection_by_held_out(summary: dict) -> list[dict]:
+    """Per data size: the data-driven model a user would pick by the trainer's held-out measured
+    score (the lowest), beside the best one on the noise-free test log of the real plant."""
+    rows = []
+    for size in summary["sizes"]:
+        candidates = [m for m in summary["models"] if m["size"] == size and m.get("held_out") is not None]
+        if not candidates:
+            continue
+        picked = min(candidates, key=lambda m: m["held_out"])
+        best = min(candidates, key=lambda m: m["accuracy"]["one_interval_relative"])
+        rows.append({"size": size, "picked": picked, "best": best})
+    return rows
 
 
 # --- tables and figures ------------------------------------------------------------------------------
@@ -443,6 +465,16 @@ def markdown(summary: dict) -> str:
             settling = fmt(b["settling_mean_s"]) + (f" (+{b['unsettled_segments']} unsettled)" if b["unsettled_segments"] else "")
             lines.append(f"| {label} on the real plant | - | | | {fmt(b['iae'])} | | {settling} | "
                          f"{fmt(b['input_total_variation'])} | |")
+        lines += ["", "The physics weight chosen by the trainer's held-out measured rows (MAE, % of box, noisy targets) "
+                  "against the best on the test log:", "",
+                  "| measured intervals | held-out scores | picked | its one-interval MAE | best on the test log | its one-interval MAE |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for r in selection_by_held_out(summary):
+            scores = ", ".join(f"{m['kind']} {fmt(100 * m['held_out'])}" for m in summary["models"]
+                               if m["size"] == r["size"] and m.get("held_out") is not None)
+            lines.append(f"| {r['size']} | {scores} | {r['picked']['kind']} | "
+                         f"{fmt(100 * r['picked']['accuracy']['one_interval_relative'])} | {r['best']['kind']} | "
+                         f"{fmt(100 * r['best']['accuracy']['one_interval_relative'])} |")
         lines.append("")
     online = summary["online"]
     lines += [f"Online mismatch, {online['change']} (committed model, not retrained):", "",

@@ -85,3 +85,24 @@ def test_recovery_starts_at_the_change_and_ends_at_the_next_step() -> None:
     x[t >= 3.0] += 0.5                      # never back before the step at 8 s
     recovered, _ = mismatch.recovery(changed, unchanged, [0], 2.0, np.array([0.1]))
     assert math.isnan(recovered)
+
+
+def test_the_held_out_pick_is_the_lowest_held_out_score_per_size(tmp_path) -> None:
+    import json
+
+    report = tmp_path / "m.json"
+    report.write_text(json.dumps({"validation": {"held_out_measured": {"count": 9, "mae_of_box_width": [0.01, 0.03]}}}))
+    assert mismatch.held_out_error(tmp_path / "m.pinn") == pytest.approx(0.04)   # 2 x the mean: % of the half-width
+    report.write_text(json.dumps({"validation": {}}))
+    assert mismatch.held_out_error(tmp_path / "m.pinn") is None
+
+    def model(kind: str, size: int, held: float | None, test: float) -> dict:
+        return {"kind": kind, "size": size, "held_out": held, "accuracy": {"one_interval_relative": test}}
+
+    summary = {"sizes": [200, 2000], "models": [
+        model("physics", 0, None, 0.001),          # no measured data: never a candidate
+        model("data", 200, 0.010, 0.012), model("data+physics", 200, 0.011, 0.004),
+        model("data", 2000, 0.009, 0.005), model("data+physics", 2000, 0.008, 0.006)]}
+    rows = mismatch.selection_by_held_out(summary)
+    assert [(r["size"], r["picked"]["kind"], r["best"]["kind"]) for r in rows] == [
+        (200, "data", "data+physics"), (2000, "data+physics", "data")]
