@@ -21,8 +21,9 @@ data carry 3 % sensor noise. Steps:
    closed-loop IAE, settling and input total variation of the adaptive controller (deterministic,
    100 iterations per step; presets paper and offset-free) on the real plant in the plant's servo
    scenario, beside the fixed PID, the grid-tuned PID and the exact-model MPC (nominal-mpc
-   predicting with the real plant's parameters); per data size, the model that the trainer's
-   held-out score (noisy measured rows) would pick, beside the best on the test log;
+   predicting with the real plant's parameters); per data size, the model that a score a user can
+   compute without the real plant picks (the trainer's held-out rows; a 20-step self-loop on a
+   fresh noisy log of VALIDATION_INTERVALS), beside the best on the test log;
 4. the online mismatch: the plant changes during the scenario (ONLINE below), the committed model
    is not retrained: IAE, recovery time and the controller's statuses against the fixed PID.
 Every piece is cached under --out (logs .npz, models .pinn with their training report, each
@@ -47,6 +48,7 @@ import numpy as np
 
 import pinnpid
 from pinnpid.train.config import TrainConfig
+from pinnpid.train.metrics import measured_self_loop_mae
 
 NOISE = 0.03              # multiplicative sensor noise on the measured data, as the scenarios' noise
 SAMPLES_PER_INTERVAL = 4  # the log samples the state 4 times per control interval
@@ -54,6 +56,7 @@ TEST_INTERVALS = 1000     # noise-free intervals of the test log
 SELF_LOOP = 20            # steps of the self-loop MAE (the controller's horizon)
 SELF_LOOP_WINDOWS = 50
 SEGMENT = 300             # intervals per operation segment of a log (then a new start)
+VALIDATION_INTERVALS = 200  # a fresh noisy log (another seed) for choosing among the data-driven models
 CLOSED_LOOP_ITERATIONS = 100
 ITERATIONS_PER_SECOND_NOTE = "deterministic, 100 iterations per step"
 
@@ -393,6 +396,12 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
             np.savez(logs / f"train-{size}.npz", **first_intervals(train["rows"], size))
         print(f"  logs of the real plant in {time.time() - started:.0f} s", flush=True)
     test = dict(np.load(logs / "test.npz"))
+    if not (logs / "validation.npz").exists():
+        log = log_real_plant(case, VALIDATION_INTERVALS, seed=budget.seed + 3, noise=NOISE)
+        np.savez(logs / "validation.npz", starts=log["starts"], ends=log["ends"], inputs=log["inputs"],
+                 measured_starts=log["rows"]["x0"][::SAMPLES_PER_INTERVAL],
+                 measured_ends=log["rows"]["x"][SAMPLES_PER_INTERVAL - 1::SAMPLES_PER_INTERVAL])
+    validation = dict(np.load(logs / "validation.npz"))
 
     pending = training_jobs(case, out, sizes, budget, lams)
     with ThreadPoolExecutor(max_workers=jobs) as pool:
@@ -414,8 +423,13 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
                                 lambda p=preset: loop_metrics(closed_loop(case, "adaptive", model=str(job.model),
                                                                           plant_parameters=real, preset=p)))
                  for preset in ("paper", "offset-free")}
+        scores = {}
+        if job.size:
+            scores = cached(out / "eval" / f"{name}-validation.json",
+                            lambda: {"held_out": held_out_error(job.model),
+                                     "noisy_self_loop": noisy_self_loop_error(job.model, validation, dt, half)})
         models.append({"kind": job.kind, "size": job.size, "model": str(job.model), "train_wall_s": wall,
-                       "accuracy": accuracy, "closed_loop": loops, "held_out": held_out_error(job.model)})
+                       "accuracy": accuracy, "closed_loop": loops, **scores})
     summary["models"] = models
     return summary
 
@@ -427,17 +441,38 @@ def held_out_error(model: Path) -> float | None:
     return None if not held else 2.0 * float(np.mean(held["mae_of_box_width"]))
 
 
-def selection_by_held_out(summary: dict) -> list[dict]:
-    """Per data size: the data-driven model a user would pick by the trainer's held-out measured
-    score (the lowest), beside the best one on the noise-free test log of the real plant."""
+def noisy_self_loop_error(model: Path, log: dict, dt: float, half_width: np.ndarray) -> float:
+    """SELF_LOOP-step self-loop MAE on a noisy log, as a user scores a model on a stretch of their
+    own log (`python -m pinnpid.train.select`: `metrics.measured_self_loop_mae`), over each
+    stretch of chained intervals of the log. Mean over coordinates of MAE / half-width of the
+    state box."""
+    net = pinnpid.Mlp.load(str(model))
+    starts, inputs = log["starts"], log["inputs"]
+    breaks = np.flatnonzero(~np.all(np.isclose(log["ends"][:-1], starts[1:], rtol=0, atol=1e-12), axis=1)) + 1
+    total, windows = np.zeros(starts.shape[1]), 0
+    for run in np.split(np.arange(len(starts)), breaks):
+        if len(run) < SELF_LOOP:
+            continue
+        states = np.vstack([log["measured_starts"][run[0]], log["measured_ends"][run]])
+        mae, count = measured_self_loop_mae(net.forward, states, inputs[run], dt, SELF_LOOP)
+        total, windows = total + count * mae, windows + count
+    return float(np.mean(total / windows / half_width))
+
+
+SELECTION_SCORES = (("held_out", "the trainer's held-out rows"), ("noisy_self_loop", "a 20-step self-loop on a noisy log"))
+
+
+def selection(summary: dict) -> list[dict]:
+    """Per data size: the data-driven model a user would pick by each score of SELECTION_SCORES
+    (the lowest), beside the best one on the noise-free test log of the real plant."""
     rows = []
     for size in summary["sizes"]:
         candidates = [m for m in summary["models"] if m["size"] == size and m.get("held_out") is not None]
         if not candidates:
             continue
-        picked = min(candidates, key=lambda m: m["held_out"])
+        picked = {score: min(candidates, key=lambda m, s=score: m[s]) for score, _ in SELECTION_SCORES}
         best = min(candidates, key=lambda m: m["accuracy"]["one_interval_relative"])
-        rows.append({"size": size, "picked": picked, "best": best})
+        rows.append({"size": size, "candidates": candidates, "picked": picked, "best": best})
     return rows
 
 
@@ -465,16 +500,20 @@ def markdown(summary: dict) -> str:
             settling = fmt(b["settling_mean_s"]) + (f" (+{b['unsettled_segments']} unsettled)" if b["unsettled_segments"] else "")
             lines.append(f"| {label} on the real plant | - | | | {fmt(b['iae'])} | | {settling} | "
                          f"{fmt(b['input_total_variation'])} | |")
-        lines += ["", "The physics weight chosen by the trainer's held-out measured rows (MAE, % of box, noisy targets) "
-                  "against the best on the test log:", "",
-                  "| measured intervals | held-out scores | picked | its one-interval MAE | best on the test log | its one-interval MAE |",
-                  "| --- | --- | --- | --- | --- | --- |"]
-        for r in selection_by_held_out(summary):
-            scores = ", ".join(f"{m['kind']} {fmt(100 * m['held_out'])}" for m in summary["models"]
-                               if m["size"] == r["size"] and m.get("held_out") is not None)
-            lines.append(f"| {r['size']} | {scores} | {r['picked']['kind']} | "
-                         f"{fmt(100 * r['picked']['accuracy']['one_interval_relative'])} | {r['best']['kind']} | "
-                         f"{fmt(100 * r['best']['accuracy']['one_interval_relative'])} |")
+        def test_scores(m: dict) -> str:
+            return f"{fmt(100 * m['accuracy']['one_interval_relative'])} / {fmt(100 * m['accuracy']['self_loop_relative'])}"
+
+        lines += ["", "Choosing among the data-driven models without the real plant: the model each score picks "
+                  "(scores: MAE, % of box, against noisy measurements) and its one-interval / self-loop MAE on the "
+                  "test log, beside the best on the test log:", "",
+                  "| measured intervals | " + " | ".join(f"scores: {label} | picked" for _, label in SELECTION_SCORES)
+                  + " | best on the test log |", "| --- " * (2 * len(SELECTION_SCORES) + 2) + "|"]
+        for r in selection(summary):
+            cells = []
+            for score, _ in SELECTION_SCORES:
+                cells.append(", ".join(f"{m['kind']} {fmt(100 * m[score])}" for m in r["candidates"]))
+                cells.append(f"{r['picked'][score]['kind']}: {test_scores(r['picked'][score])}")
+            lines.append(f"| {r['size']} | " + " | ".join(cells) + f" | {r['best']['kind']}: {test_scores(r['best'])} |")
         lines.append("")
     online = summary["online"]
     lines += [f"Online mismatch, {online['change']} (committed model, not retrained):", "",

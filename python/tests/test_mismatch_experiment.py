@@ -96,13 +96,29 @@ def test_the_held_out_pick_is_the_lowest_held_out_score_per_size(tmp_path) -> No
     report.write_text(json.dumps({"validation": {}}))
     assert mismatch.held_out_error(tmp_path / "m.pinn") is None
 
-    def model(kind: str, size: int, held: float | None, test: float) -> dict:
-        return {"kind": kind, "size": size, "held_out": held, "accuracy": {"one_interval_relative": test}}
+    def model(kind: str, size: int, held: float | None, loop: float | None, test: float) -> dict:
+        return {"kind": kind, "size": size, "held_out": held, "noisy_self_loop": loop,
+                "accuracy": {"one_interval_relative": test}}
 
     summary = {"sizes": [200, 2000], "models": [
-        model("physics", 0, None, 0.001),          # no measured data: never a candidate
-        model("data", 200, 0.010, 0.012), model("data+physics", 200, 0.011, 0.004),
-        model("data", 2000, 0.009, 0.005), model("data+physics", 2000, 0.008, 0.006)]}
-    rows = mismatch.selection_by_held_out(summary)
-    assert [(r["size"], r["picked"]["kind"], r["best"]["kind"]) for r in rows] == [
-        (200, "data", "data+physics"), (2000, "data+physics", "data")]
+        model("physics", 0, None, None, 0.001),          # no measured data: never a candidate
+        model("data", 200, 0.010, 0.05, 0.012), model("data+physics", 200, 0.011, 0.03, 0.004),
+        model("data", 2000, 0.009, 0.02, 0.005), model("data+physics", 2000, 0.008, 0.04, 0.006)]}
+    rows = mismatch.selection(summary)
+    assert [(r["size"], r["picked"]["held_out"]["kind"], r["picked"]["noisy_self_loop"]["kind"], r["best"]["kind"])
+            for r in rows] == [(200, "data", "data+physics", "data+physics"), (2000, "data+physics", "data", "data")]
+
+
+def test_the_noisy_self_loop_score_is_the_model_error_without_noise_and_the_noise_floor_with_it() -> None:
+    own = dataclasses.replace(MSD, real_scale={}, real_set={})   # the plant the committed model was trained on
+    log = mismatch.log_real_plant(own, 120, seed=4, noise=0.0)
+    per = mismatch.SAMPLES_PER_INTERVAL
+    clean = dict(log, measured_starts=log["rows"]["x0"][::per], measured_ends=log["rows"]["x"][per - 1::per])
+    model = SOURCE_DIR / "models" / "msd.pinn"
+    score = mismatch.noisy_self_loop_error(model, clean, DT, HALF)
+    reference = mismatch.model_accuracy(model, log, DT, HALF)["self_loop_relative"]
+    # Without noise: the test log's self-loop score (over every window, not 50 of them).
+    assert score == pytest.approx(reference, rel=0.1) and score < 1e-3
+    noisy = mismatch.log_real_plant(own, 120, seed=4, noise=mismatch.NOISE)
+    noisy = dict(noisy, measured_starts=noisy["rows"]["x0"][::per], measured_ends=noisy["rows"]["x"][per - 1::per])
+    assert mismatch.noisy_self_loop_error(model, noisy, DT, HALF) > 2 * score   # the noise floor

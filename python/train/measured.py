@@ -74,6 +74,49 @@ def intervals_from_log(times, states, inputs, dt: float) -> Intervals:
     state and input there, and gives one row for each of its r later samples (t = period, ...,
     dt): several samples per interval where the log is finer than dt.
     """
+    times, states, inputs, starts, r, period = _checked_log(times, states, inputs, dt)
+    offsets = np.arange(1, r + 1)
+    t = np.tile(offsets * period, starts.size)
+    x0 = np.repeat(states[starts], r, axis=0)
+    u = np.repeat(inputs[starts], r, axis=0)
+    x = states[(starts[:, None] + offsets).reshape(-1)]
+    return Intervals(t, x0, u, x)
+
+
+def boundaries_from_log(times, states, inputs, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The same log at the interval boundaries: the states (J + 1, n) at the starts of its J
+    intervals and at the end of the last, and the input held over each (J, m); what a model's
+    multi-step prediction is scored on (`metrics.measured_self_loop_mae`)."""
+    _, states, inputs, starts, r, _ = _checked_log(times, states, inputs, dt)
+    return states[np.append(starts, starts[-1] + r)], inputs[starts]
+
+
+def load_log(path: str | Path, n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays t (K,), x (K, n), u (K, m) of a uniformly sampled log in a .npz file."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            missing = [k for k in ("t", "x", "u") if k not in archive.files]
+            if missing:
+                raise DataError(f"{path}: missing array(s) {', '.join(missing)} (a log needs t, x, u)")
+            t, x, u = (np.asarray(archive[k], dtype=np.float64) for k in ("t", "x", "u"))
+    except DataError:
+        raise
+    except (OSError, ValueError) as e:
+        raise DataError(f"{path}: not a readable .npz file ({e})") from None
+    x, u = (a[:, None] if a.ndim == 1 else a for a in (x, u))   # one state or input: (K,) is (K, 1)
+    if x.shape[1:] != (n,) or u.shape[1:] != (m,):
+        raise DataError(f"{path}: x must have shape (K, {n}) and u (K, {m}) for a model of {n} states and {m} inputs, "
+                        f"got {x.shape} and {u.shape}")
+    for key, array in (("t", t), ("x", x), ("u", u)):
+        bad = np.flatnonzero(~np.all(np.isfinite(array.reshape(array.shape[0], -1)), axis=1))
+        if bad.size:
+            raise DataError(f"{path}: {key} has non-finite values in {bad.size} samples (first: sample {int(bad[0])})")
+    return t, x, u
+
+
+def _checked_log(times, states, inputs, dt: float):
+    """A log's arrays, the first sample of each interval, the samples per interval r and the period."""
     times = np.asarray(times, dtype=np.float64)
     states = np.atleast_2d(np.asarray(states, dtype=np.float64))
     inputs = np.atleast_2d(np.asarray(inputs, dtype=np.float64))
@@ -97,9 +140,4 @@ def intervals_from_log(times, states, inputs, dt: float) -> Intervals:
     if np.any(held > 1e-9 * (1.0 + np.max(np.abs(inputs)))):
         j = int(np.argmax(held))
         raise DataError(f"log: the input must be held over each interval of dt; it changes inside interval {j}")
-    offsets = np.arange(1, r + 1)
-    t = np.tile(offsets * period, starts.size)
-    x0 = np.repeat(states[starts], r, axis=0)
-    u = np.repeat(inputs[starts], r, axis=0)
-    x = states[(starts[:, None] + offsets).reshape(-1)]
-    return Intervals(t, x0, u, x)
+    return times, states, inputs, starts, r, period

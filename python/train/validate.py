@@ -1,6 +1,7 @@
 """Validation tool: accuracy of a .pinn file, evaluated by the C++ MLP, against its plant.
 
-    .venv/bin/python -m pinnpid.train.validate MODEL.pinn [--plant FILE.py:NAME] [--data FILE.npz] [--json]
+    .venv/bin/python -m pinnpid.train.validate MODEL.pinn [--plant FILE.py:NAME] [--data FILE.npz]
+        [--log LOG.npz [--horizon 20]] [--json]
 
 The model is loaded with `pinnpid.Mlp.load` (the C++ loader, which also checks the embedded
 test vector) and every prediction is made by the C++ runtime MLP, so the numbers are those the
@@ -15,6 +16,10 @@ controller will see. Test cases:
   u_k = centre + 0.4 width (sin(0.5 t_k), cos(1.3 t_k), ...) per input. Against the nominal
   dynamics: where the model was trained on measured data that contradict them, a gap is expected.
 - measured data (--data FILE.npz, the trainer's format): the MAE on those intervals, for any plant.
+- a measured log (--log LOG.npz: t (K,), x (K, n), u (K, m), uniformly sampled, the input held
+  over each dT): `horizon`-step self-loops from every interval boundary against the measured
+  states (`metrics.measured_self_loop_mae`), for any plant; the score `pinnpid.train.select`
+  picks models by.
 Errors are also given as a fraction of the state box width (`mae_of_box_width`).
 """
 from __future__ import annotations
@@ -32,7 +37,7 @@ import pinnpid
 
 from . import data as data_mod
 from . import metrics
-from .measured import load_intervals
+from .measured import boundaries_from_log, load_intervals, load_log
 from .plant import Plant, load_plant
 
 
@@ -92,6 +97,17 @@ def measured_intervals(net, path: str | Path) -> dict:
     return {"data": str(path), **interval_errors(net, z, x)}
 
 
+def measured_self_loop(net, path: str | Path, horizon: int = 20) -> dict:
+    """The model's `horizon`-step self-loop error on a measured log (.npz with t, x, u)."""
+    n, m = state_and_input_sizes(net)
+    t, x, u = load_log(path, n, m)
+    states, inputs = boundaries_from_log(t, x, u, net.dt)
+    mae, windows = metrics.measured_self_loop_mae(net.forward, states, inputs, net.dt, horizon)
+    lo, hi = net.state_box
+    return {"log": str(path), "horizon": horizon, "windows": windows, "mae": mae.tolist(),
+            "mae_of_box_width": (mae / (hi - lo)).tolist()}
+
+
 def user_plant_cases(net, plant: Plant) -> dict:
     """Random intervals and a 50-interval self-loop against the user plant's integrated dynamics."""
     n, m = state_and_input_sizes(net)
@@ -111,22 +127,25 @@ def user_plant_cases(net, plant: Plant) -> dict:
             "random_intervals": {"reference": "nominal dynamics", **random_intervals(net, plant.label, 1000, 2024)}}
 
 
-def evaluate_model_file(path: str | Path, plant: Plant | None = None, data: str | Path | None = None) -> dict:
+def evaluate_model_file(path: str | Path, plant: Plant | None = None, data: str | Path | None = None,
+                        log: str | Path | None = None, horizon: int = 20) -> dict:
     """The validation cases of a model file: its built-in plant's, or those of `plant` (a user's
-    Plant) and of measured `data`."""
+    Plant), of measured `data` and of a measured `log`."""
     net = pinnpid.Mlp.load(str(path))
     predict = net.forward
     result: dict = {"model": str(path), "plant": net.plant, "dt": net.dt}
     if data is not None:
         result["measured_intervals"] = measured_intervals(net, data)
+    if log is not None:
+        result["measured_self_loop"] = measured_self_loop(net, log, horizon)
     if plant is not None:
         result.update(user_plant_cases(net, plant))
         return result
     if net.plant not in pinnpid.BUILTIN_PLANTS:
-        if data is not None:
+        if data is not None or log is not None:
             return result
-        raise ValueError(f"model of plant {net.plant!r}: not a built-in plant "
-                         f"({', '.join(sorted(pinnpid.BUILTIN_PLANTS))}); give --plant FILE.py:NAME or --data FILE.npz")
+        raise ValueError(f"model of plant {net.plant!r}: not a built-in plant ({', '.join(sorted(pinnpid.BUILTIN_PLANTS))}); "
+                         "give --plant FILE.py:NAME, --data FILE.npz or --log LOG.npz")
     registration = pinnpid.BUILTIN_PLANTS[net.plant]
     plant = registration["class"]()
     case = registration["validation_trajectory"]
@@ -176,11 +195,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("model", help=".pinn weight file")
     parser.add_argument("--plant", help="a user's plant FILE.py:NAME (a built-in plant needs none)")
     parser.add_argument("--data", help="measured intervals .npz (t, x0, u, x) to evaluate on")
+    parser.add_argument("--log", help="a measured log .npz (t, x, u) for the multi-step self-loop score")
+    parser.add_argument("--horizon", type=int, default=20, help="intervals per self-loop on --log (default 20)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     try:
         plant = load_plant(args.plant) if args.plant else None
-        result = evaluate_model_file(args.model, plant, args.data)
+        result = evaluate_model_file(args.model, plant, args.data, args.log, args.horizon)
     except (ValueError, pinnpid.WeightFileError) as error:  # PlantError and DataError are ValueErrors
         print(f"validate: {error}", file=sys.stderr)
         return 2
