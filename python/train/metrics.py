@@ -64,8 +64,10 @@ def measured_self_loop_mae(predict: Predictor, states: np.ndarray, inputs: np.nd
     model's errors do: on noisy data it tells models apart that a one-interval score cannot
     (docs/mismatch.md, "Choosing lam without the real plant")."""
     states, inputs = np.asarray(states, dtype=np.float64), np.asarray(inputs, dtype=np.float64)
+    if horizon < 1:
+        raise ValueError(f"the self-loop horizon must be at least 1 interval, got {horizon}")
     windows = inputs.shape[0] - horizon + 1
-    if horizon < 1 or windows < 1:
+    if windows < 1:
         raise ValueError(f"a {horizon}-step self-loop needs at least {horizon} intervals, the log has {inputs.shape[0]}")
     x = states[:windows].copy()
     errors = np.zeros(states.shape[1])
