@@ -346,7 +346,12 @@ def online_mismatch(case: Mismatch) -> dict:
     out = {"change": case.online_description, "time": start}
     for label, controller, options in (("fixed PID", "fixed", {}), ("tuned PID", "tuned", {}),
                                        ("adaptive, paper", "adaptive", {"preset": "paper"}),
-                                       ("adaptive, offset-free", "adaptive", {"preset": "offset-free"})):
+                                       ("adaptive, offset-free", "adaptive", {"preset": "offset-free"}),
+                                       # The estimator's model bias alone (state gain 1: the
+                                       # measurement; bias gain 0.3): learns a persistent
+                                       # model error such as the change (docs/results.md, the two tanks).
+                                       ("adaptive, paper + model bias", "adaptive",
+                                        {"preset": "paper", "estimator": (1.0, 0.0, 0.3)})):
         unchanged = closed_loop(case, controller, **options)
         changed = closed_loop(case, controller, plant_changes=change, **options)
         reference = unchanged["reference"][:, controlled]
