@@ -19,8 +19,8 @@ using namespace pinnpid::scenarios;
 constexpr int kDcMotorIterations = 200;
 constexpr int kTwoTankIterations = 300;
 
-double iae_of(const std::string& scenario, const std::string& controller, RunResult* kept = nullptr) {
-  RunOptions options;
+double iae_of(const std::string& scenario, const std::string& controller, RunResult* kept = nullptr,
+              RunOptions options = {}) {
   options.controller = controller;
   options.deterministic = true;
   options.max_iterations = scenario.rfind("dc-motor", 0) == 0 ? kDcMotorIterations : kTwoTankIterations;
@@ -67,6 +67,26 @@ TEST(LaterPlantResults, TwoTankDisturbanceAdaptiveRejectsTheInflowBetterThanTheS
   EXPECT_LE(adaptive, 0.5 * iae_of("two-tank-disturbance", "fixed"));
   // Not bounded against the tuned PID: the adaptive controller leaves an offset under the
   // inflow its model does not know (docs/results.md, the two-tank table).
+}
+
+// The estimator's model bias (state gain 1: the measurement; bias gain 0.3) learns the unknown
+// inflow as a persistent model error: the offset after the inflow step goes (measured here)
+// from 0.44 to 0.07 cm and the IAE from 254 to 178, 1.08 x the grid-tuned PID's.
+TEST(LaterPlantResults, TwoTankDisturbanceWithTheModelBiasLeavesNoOffset) {
+  RunResult paper_run, bias_run;
+  const double paper = iae_of("two-tank-disturbance", "adaptive", &paper_run);
+  RunOptions with_bias;
+  with_bias.estimator_state_gain = 1.0;
+  with_bias.estimator_model_bias_gain = 0.3;
+  const double bias = iae_of("two-tank-disturbance", "adaptive", &bias_run, with_bias);
+  expect_admissible_inputs(bias_run);
+  const double paper_offset = paper_run.metrics.coordinates.at(0).late_error.at(1);
+  const double bias_offset = bias_run.metrics.coordinates.at(0).late_error.at(1);
+  std::printf("late error after the inflow step [cm]: paper %.4g, with the model bias %.4g\n", paper_offset, bias_offset);
+  EXPECT_LE(bias_offset, 0.15);  // cm, about the 1 % sensor noise of a 10 cm level
+  EXPECT_LE(bias_offset, 0.35 * paper_offset);
+  EXPECT_LE(bias, 0.8 * paper);
+  EXPECT_LE(bias, 1.2 * iae_of("two-tank-disturbance", "tuned"));
 }
 
 }  // namespace
