@@ -258,6 +258,11 @@ def run_training(job: Job) -> float:
 
 # --- model accuracy against the real plant ------------------------------------------------------------
 
+def chained_intervals(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Whether interval k + 1 of a log starts where interval k ends (False at a new segment)."""
+    return np.all(np.isclose(ends[:-1], starts[1:], rtol=0, atol=1e-12), axis=1)
+
+
 def model_accuracy(model: Path, test: dict, dt: float, half_width: np.ndarray) -> dict:
     """One-interval and SELF_LOOP-step self-loop MAE on the noise-free test log, per coordinate and
     as the mean over coordinates of MAE / half-width of the state box."""
@@ -266,7 +271,7 @@ def model_accuracy(model: Path, test: dict, dt: float, half_width: np.ndarray) -
     z = np.column_stack([np.full(len(starts), dt), starts, inputs])
     one = np.mean(np.abs(net.forward(z) - ends), axis=0)
     # Windows of SELF_LOOP consecutive intervals inside one segment (the ends chain into the starts).
-    chained = np.all(np.isclose(ends[:-1], starts[1:], rtol=0, atol=1e-12), axis=1)
+    chained = chained_intervals(starts, ends)
     errors = []
     for k in np.linspace(0, len(starts) - SELF_LOOP - 1, SELF_LOOP_WINDOWS).astype(int):
         if not chained[k:k + SELF_LOOP - 1].all():
@@ -453,7 +458,7 @@ def noisy_self_loop_error(model: Path, log: dict, dt: float, half_width: np.ndar
     state box."""
     net = pinnpid.Mlp.load(str(model))
     starts, inputs = log["starts"], log["inputs"]
-    breaks = np.flatnonzero(~np.all(np.isclose(log["ends"][:-1], starts[1:], rtol=0, atol=1e-12), axis=1)) + 1
+    breaks = np.flatnonzero(~chained_intervals(starts, log["ends"])) + 1
     total, windows = np.zeros(starts.shape[1]), 0
     for run in np.split(np.arange(len(starts)), breaks):
         if len(run) < SELF_LOOP:

@@ -44,29 +44,31 @@ void expect_admissible_inputs(const RunResult& r) {
   }
 }
 
-TEST(LaterPlantResults, DcMotorServoAdaptiveMatchesTheTunedPid) {
+// The adaptive controller's IAE on `scenario` within `of_fixed` x the fixed (SIMC) PID's and, where
+// `of_tuned` > 0, `of_tuned` x the grid-tuned PID's; every input admissible.
+void expect_adaptive_within(const std::string& scenario, double of_fixed, double of_tuned) {
   RunResult adaptive_run;
-  const double adaptive = iae_of("dc-motor-servo", "adaptive", &adaptive_run);
+  const double adaptive = iae_of(scenario, "adaptive", &adaptive_run);
   expect_admissible_inputs(adaptive_run);
-  EXPECT_LE(adaptive, 0.5 * iae_of("dc-motor-servo", "fixed"));  // the SIMC PID's friction hunting
-  EXPECT_LE(adaptive, 1.05 * iae_of("dc-motor-servo", "tuned"));
+  EXPECT_LE(adaptive, of_fixed * iae_of(scenario, "fixed"));
+  if (of_tuned > 0.0) {
+    EXPECT_LE(adaptive, of_tuned * iae_of(scenario, "tuned"));
+  }
+}
+
+TEST(LaterPlantResults, DcMotorServoAdaptiveMatchesTheTunedPid) {
+  expect_adaptive_within("dc-motor-servo", 0.5, 1.05);  // 0.5: the SIMC PID's friction hunting
 }
 
 TEST(LaterPlantResults, TwoTankLevelsAdaptiveMatchesTheTunedPid) {
-  RunResult adaptive_run;
-  const double adaptive = iae_of("two-tank-levels", "adaptive", &adaptive_run);
-  expect_admissible_inputs(adaptive_run);
-  EXPECT_LE(adaptive, 0.7 * iae_of("two-tank-levels", "fixed"));
-  EXPECT_LE(adaptive, 1.1 * iae_of("two-tank-levels", "tuned"));
+  expect_adaptive_within("two-tank-levels", 0.7, 1.1);
 }
 
 TEST(LaterPlantResults, TwoTankDisturbanceAdaptiveRejectsTheInflowBetterThanTheSimcPid) {
-  RunResult adaptive_run;
-  const double adaptive = iae_of("two-tank-disturbance", "adaptive", &adaptive_run);
-  expect_admissible_inputs(adaptive_run);
-  EXPECT_LE(adaptive, 0.5 * iae_of("two-tank-disturbance", "fixed"));
-  // Not bounded against the tuned PID: the adaptive controller leaves an offset under the
-  // inflow its model does not know (docs/results.md, the two-tank table).
+  // Not bounded against the tuned PID: the paper's formulation leaves an offset under the
+  // inflow its model does not know (docs/results.md, the two-tank table; the model bias below
+  // removes it).
+  expect_adaptive_within("two-tank-disturbance", 0.5, 0.0);
 }
 
 // The estimator's model bias (state gain 1: the measurement; bias gain 0.3) learns the unknown
