@@ -4,6 +4,8 @@
 
 A user's plant is a ``Plant`` (``plant.py``); measured intervals come from ``load_intervals`` or
 ``intervals_from_log`` (``measured.py``); ``TrainConfig`` holds every setting (``config.py``).
+``python -m pinnpid.train.sweep`` trains one model per physics weight (``--lam-measured-values``) on
+measured data and keeps the best on a separate measured log (``sweep.py``, scored by ``select.py``).
 ``from_onnx`` / ``to_onnx`` (``onnx_io.py``, ``python -m pinnpid.train.onnx_io``) turn an ONNX graph of
 dense layers and tanh into a .pinn and back; they import onnx only when called.
 """

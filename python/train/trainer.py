@@ -59,6 +59,16 @@ def make_plant(system: str, preset: str = "", parameters: str = ""):
     return load_plant(system)
 
 
+def with_plant_interval(cfg: TrainConfig, plant) -> TrainConfig:
+    """`cfg` at the plant's own interval (a user plant's dt, a built-in plant's registration),
+    the trained range keeping the configured ratio t_max / dt: the configuration a Trainer runs
+    and its report stores. `cfg` itself where its dt is the plant's."""
+    plant_dt = plant.dt if isinstance(plant, Plant) else pinnpid.BUILTIN_PLANTS[cfg.system]["dt"]
+    if plant_dt == cfg.dt:
+        return cfg
+    return replace(cfg, dt=plant_dt, t_max=plant_dt * cfg.t_max / cfg.dt)
+
+
 @dataclass
 class Progress:
     """Everything a resumed run needs besides the model and optimiser states."""
@@ -89,11 +99,7 @@ class Trainer:
 
         self.plant = make_plant(cfg.system, cfg.plant_preset, cfg.plant_parameters)
         self.user_plant = isinstance(self.plant, Plant)
-        # The plant's own interval (a user plant's dt, a built-in plant's registration); the
-        # trained range keeps the configured ratio t_max / dt.
-        plant_dt = self.plant.dt if self.user_plant else pinnpid.BUILTIN_PLANTS[cfg.system]["dt"]
-        if plant_dt != cfg.dt:
-            cfg = self.cfg = replace(cfg, dt=plant_dt, t_max=plant_dt * cfg.t_max / cfg.dt)
+        cfg = self.cfg = with_plant_interval(cfg, self.plant)
         self.plant_name = self.plant.name
         self.out = Path(cfg.out)
         self.run_dir = Path(cfg.run_dir) if cfg.run_dir else self.out.with_suffix(".run")
