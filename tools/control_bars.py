@@ -3,6 +3,7 @@
 
     .venv/bin/python tools/control_bars.py [--budget-us 20000] [--check] [--json FILE]
                                            [--set KEY=VALUE ...] [--deterministic N]
+    .venv/bin/python tools/control_bars.py --table LABEL=FILE.json ... [--detail LABEL]  # docs/results.md's table
 
 For every case of the scenario registrations (`registered_cases`) it runs the adaptive controller (its settings: ADAPTIVE, changed by
 --set), the paper's fixed PID (`fixed`), the grid-tuned fixed PID (`tuned`,
@@ -136,6 +137,33 @@ def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, determini
     return result
 
 
+def markdown_table(runs: dict[str, list[dict[str, Any]]], detail: str | None = None) -> str:
+    """docs/results.md's table of bars met per case, one column per run (label -> the --json of
+    a run), then the `detail` run's (default: the first) IAE against the tuned PID's and its
+    worst input TV against its bound; the runs must cover the same cases."""
+    labels = list(runs)
+    cases = [r["case"] for r in runs[labels[0]]]
+    for label in labels:
+        if [r["case"] for r in runs[label]] != cases:
+            raise ValueError(f"{label}: other cases than {labels[0]}")
+    first = detail or labels[0]
+    if first not in runs:
+        raise ValueError(f"--detail {first}: not one of {', '.join(labels)}")
+    lines = ["| case | " + " | ".join(labels) + f" | IAE {first} / tuned PID | worst input TV / {TV_FACTOR} x fixed PID's |",
+             "| --- |" + " --- |" * (len(labels) + 2)]
+    met = {label: [sum(b["ok"] for b in r["bars"]) for r in runs[label]] for label in labels}
+    for i, case in enumerate(cases):
+        bars = runs[first][i]["bars"]
+        iae_bar = bars[0]
+        tv = max((b for b in bars if b["what"].startswith("input TV")), key=lambda b: b["value"] / b["bound"])
+        cells = [f"{met[label][i]} / {len(runs[label][i]['bars'])}" for label in labels]
+        lines.append(f"| {case} | " + " | ".join(cells) +
+                     f" | {iae_bar['value']:.4g} / {iae_bar['bound']:.4g} | {tv['value']:.3g} / {tv['bound']:.3g} |")
+    totals = [f"{sum(met[label])} / {sum(len(r['bars']) for r in runs[label])}" for label in labels]
+    lines.append("| all | " + " | ".join(totals) + " | | |")
+    return "\n".join(lines)
+
+
 def parse_value(text: str) -> Any:
     parts = text.split(",")
     values = []
@@ -156,7 +184,18 @@ def main() -> int:
     parser.add_argument("--check", action="store_true")
     parser.add_argument("--json")
     parser.add_argument("--quiet", action="store_true", help="only the failing bars and the summary")
+    parser.add_argument("--table", nargs="+", metavar="LABEL=FILE",
+                        help="print the markdown table of earlier runs' --json files and exit")
+    parser.add_argument("--detail", metavar="LABEL", help="the --table run whose IAE and TV are shown")
     args = parser.parse_args()
+    if args.table:
+        runs = {}
+        for item in args.table:
+            label, _, path = item.partition("=")
+            with open(path) as f:
+                runs[label] = json.load(f)
+        print(markdown_table(runs, args.detail))
+        return 0
     adaptive = dict(ADAPTIVE)
     for item in args.set:
         key, _, value = item.partition("=")

@@ -167,6 +167,21 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
         pinnpid.run_scenario("msd-servo", "fixed", gains=[1.0, 2.0])
 
 
+def test_the_relative_input_rate_is_a_multiple_of_the_input_weight() -> None:
+    # The two tanks' R is 1e-3: S = 3000 R is S = 3, and the offset-free preset's rate weight
+    # is that where no --input-rate is given (not the absolute 30 of the paper's plants).
+    base = {"deterministic": True, "max_iterations": 5}
+    absolute = pinnpid.run_scenario("two-tank-levels", "adaptive", input_rate=3.0, **base)
+    relative = pinnpid.run_scenario("two-tank-levels", "adaptive", relative_input_rate=3000.0, **base)
+    np.testing.assert_array_equal(absolute["input"], relative["input"])
+    assert not np.array_equal(absolute["input"], pinnpid.run_scenario("two-tank-levels", "adaptive", input_rate=30.0,
+                                                                      **base)["input"])
+    preset = pinnpid.run_scenario("two-tank-levels", "adaptive", preset="offset-free", **base)
+    spelt = pinnpid.run_scenario("two-tank-levels", "adaptive", preset="offset-free", input_rate=3.0, **base)
+    np.testing.assert_array_equal(preset["input"], spelt["input"])
+    assert preset["metrics"]["settings"]["input_rate"] == "3000.000000 x R"
+
+
 def test_the_pid_block_api_from_python() -> None:
     msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 0,
            "derivative_setpoint_weight": [0.0, 1.0], "setpoint_weight": [1.0, 1.0], "innovation_limit": 0.0}

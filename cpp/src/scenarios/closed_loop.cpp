@@ -141,7 +141,11 @@ class AdaptiveLoop : public LoopController {
     s.derivative_signal = parse_derivative(options.derivative);
     s.quadrature = parse_quadrature(options.quadrature);
     s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
-    s.input_rate_weight.setConstant(options.input_rate_weight);
+    if (options.input_rate_weight != 0.0) {
+      s.input_rate_weight.setConstant(options.input_rate_weight);
+    } else {
+      s.input_rate_weight = options.relative_input_rate * s.input_weight;
+    }
     s.gain_regularization = parse_gain_centre(options.gain_centre);
     s.gain_smoothness_weight = options.gain_smoothness;
     s.derivative_filter_time = options.derivative_filter;
@@ -603,7 +607,7 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   if (options.preset != "offset-free") {
     throw std::invalid_argument("unknown preset '" + options.preset + "' (paper, offset-free)");
   }
-  if (options.input_rate_weight == 0.0) options.input_rate_weight = 30.0;
+  if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
   if (options.regularization < 0.0) options.regularization = 1e-3;
   if (options.estimator_state_gain < 0.0) {
     const double noise = options.noise >= 0.0 ? options.noise : sc.noise;
@@ -691,7 +695,9 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"quadrature", options.quadrature},
                      {"preview", options.preview ? "true" : "false"},
                      {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
-                     {"input_rate", std::to_string(options.input_rate_weight)},
+                     {"input_rate", options.input_rate_weight != 0.0 || options.relative_input_rate == 0.0
+                                        ? std::to_string(options.input_rate_weight)
+                                        : std::to_string(options.relative_input_rate) + " x R"},
                      {"gain_centre", options.gain_centre},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
                      {"derivative_filter", std::to_string(options.derivative_filter)},

@@ -46,8 +46,8 @@ struct RunOptions {
   std::string controller = "adaptive";  // adaptive | fixed | tuned | pinn-mpc | nominal-mpc
   // "paper": the paper's (P6) with this project's measured per-step gains and mu = 0.01 (the
   // reproduction tables). "offset-free": fills what is not given with the formulation of issue
-  // 15 (README, "Control quality"): input-rate S = 30, mu = 1e-3, and the state estimator
-  // chosen by the declared sensor noise: none -> state gain 1 with the model bias (0.3), which
+  // 15 (README, "Control quality"): input-rate S = 3000 R (30 on the manipulator and the
+  // MSD), mu = 1e-3, and the state estimator chosen by the declared sensor noise: none -> state gain 1 with the model bias (0.3), which
   // removes the model's own bias; noisy -> state gain 0.02 with an output disturbance (0.02),
   // which averages the noise through the model.
   std::string preset = "paper";
@@ -69,6 +69,11 @@ struct RunOptions {
   // gains), the
   // smoothness weight across the per-step gain schedule.
   double input_rate_weight = 0.0;
+  // S as a multiple of each input's weight R (S = value * R, per input) where
+  // input_rate_weight is 0. Both terms are in the units of the squared input, so the ratio
+  // carries over between plants whose R was set for their own input scale; an absolute S does
+  // not (S = 30 is 3000 R on the manipulator, 300000 R on the dc-motor's volts). 0: none.
+  double relative_input_rate = 0.0;
   std::string gain_centre = "zero";
   double gain_smoothness = 0.0;
   // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:

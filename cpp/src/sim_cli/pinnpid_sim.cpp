@@ -5,7 +5,7 @@
 //               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
-//               [--horizon N] [--mu MU] [--input-rate S] [--gain-centre zero|initial|fixed|tuned|last]
+//               [--horizon N] [--mu MU] [--input-rate S | --relative-input-rate S/R] [--gain-centre zero|initial|fixed|tuned|last]
 //               [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--preview]
 //               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--estimator L,LD[,LW]] [--fault KIND@START+STEPS ...]
@@ -13,7 +13,9 @@
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
 // --preset offset-free runs the formulation of issue 15 (RunOptions::preset; the flags given
-// override it), --preset paper (the default) the paper's.
+// override it), --preset paper (the default) the paper's. --input-rate S sets the rate weight on
+// every input, --relative-input-rate K sets S = K R (R the scenario's input weight), which
+// carries over between plants (RunOptions::relative_input_rate).
 //
 // --plant-parameters sets parameters of the simulated plant by name (a "real" plant that differs
 // from the model the PINN was trained on; nominal-mpc predicts with it); --plant-change changes
@@ -65,6 +67,7 @@ void usage(std::ostream& out) {
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
+         "         [--relative-input-rate S/R]\n"
          "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
@@ -112,6 +115,7 @@ int main(int argc, char** argv) {
       else if (flag == "--preview") options.preview = true;
       else if (flag == "--mu") options.regularization = parse_double(flag, value());
       else if (flag == "--input-rate") options.input_rate_weight = parse_double(flag, value());
+      else if (flag == "--relative-input-rate") options.relative_input_rate = parse_double(flag, value());
       else if (flag == "--gain-centre") options.gain_centre = value();
       else if (flag == "--gain-smoothness") options.gain_smoothness = parse_double(flag, value());
       else if (flag == "--gains") options.gains = parse_vector(flag, value());
