@@ -1,6 +1,7 @@
 """The training package on tiny budgets: learning, export to C++, physics residual, resume, DDP."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -131,6 +132,9 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path) -
     resumed.run(progress_bar=False)
     assert resumed.progress.total_iterations == straight.progress.total_iterations == 130
     assert parameter_digest(resumed.model) == parameter_digest(straight.model)
+    # A checkpoint continues only its own problem: a budget may change, the physics weight not.
+    with pytest.raises(ValueError, match=r"other settings \(lam: 1.0 -> 0.5\)"):
+        Trainer(dataclasses.replace(cfg, lam=0.5, adam_iters=200), resume=True)
 
 
 def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path: Path) -> None:

@@ -69,6 +69,21 @@ def with_plant_interval(cfg: TrainConfig, plant) -> TrainConfig:
     return replace(cfg, dt=plant_dt, t_max=plant_dt * cfg.t_max / cfg.dt)
 
 
+# The settings a resumed run may change: where files go, threads, budgets and bookkeeping. Any
+# other difference from the checkpoint's configuration would continue another problem's
+# optimisation from this one's weights, data and optimiser state.
+RESUMABLE_CHANGES = frozenset({"out", "run_dir", "threads", "adam_iters", "lbfgs_iters", "max_minutes",
+                               "stop_after", "validate_every", "checkpoint_every"})
+
+
+def resume_conflicts(stored: dict, cfg: TrainConfig) -> list[str]:
+    """The settings in which `cfg` differs from a checkpoint's stored configuration, beyond
+    RESUMABLE_CHANGES, as "name: stored -> given"."""
+    given = cfg.to_dict()
+    return [f"{name}: {stored.get(name)!r} -> {value!r}" for name, value in given.items()
+            if name not in RESUMABLE_CHANGES and stored.get(name) != value]
+
+
 @dataclass
 class Progress:
     """Everything a resumed run needs besides the model and optimiser states."""
@@ -143,6 +158,11 @@ class Trainer:
         state = None
         if resume and self.checkpoint_path.exists():
             state = torch.load(self.checkpoint_path, weights_only=False)
+            conflicts = resume_conflicts(state.get("config", {}), self.cfg)
+            if conflicts:
+                raise ValueError(f"--resume: {self.checkpoint_path} was written with other settings "
+                                 f"({'; '.join(conflicts)}); resume with its settings, or start again "
+                                 "without --resume")
             self.progress = state["progress"]
             self.rng.bit_generator.state = state["rng"][self.rank] if self.rank < len(state["rng"]) else state["rng"][0]
             self._set_data(state["data_z"], state["data_x"], state["phys_pool"])
