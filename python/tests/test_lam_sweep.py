@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import conftest
 import pinnpid
 from pinnpid.train import sweep as sweep_mod
 from pinnpid.train.config import TrainConfig
@@ -33,17 +34,9 @@ TINY = ["--system", "msd", "--hidden", "8", "--layers", "2", "--adam-iters", "15
 
 def msd_log(intervals: int, seed: int, noise: float = 0.02):
     """The MSD under a random staircase input, 2 samples per interval, with sensor noise."""
-    plant, rng = pinnpid.MassSpringDamper(), np.random.default_rng(seed)
-    x, t, xs, us = np.array([0.5, 0.0]), [0.0], [], []
-    for _ in range(intervals):
-        u = rng.uniform(-0.8, 0.8, 1)
-        samples = pinnpid.simulate_zoh(plant, x, u, [DT / 2, DT])
-        xs += [x, samples[0]]
-        us += [u, u]
-        t += [t[-1] + DT / 2, t[-1] + DT]
-        x = samples[-1]
-    xs, us = np.array(xs + [x]), np.array(us + [us[-1]])
-    return np.array(t), xs + noise * rng.standard_normal(xs.shape), us
+    rng = np.random.default_rng(seed)
+    t, xs, us = conftest.msd_log([rng.uniform(-0.8, 0.8, 1) for _ in range(intervals)])
+    return t, xs + noise * rng.standard_normal(xs.shape), us
 
 
 @pytest.fixture

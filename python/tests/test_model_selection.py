@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import pinnpid
+import conftest
 from conftest import SOURCE_DIR
 from pinnpid.train import metrics
 from pinnpid.train.measured import DataError, boundaries_from_log
@@ -46,19 +47,10 @@ def test_the_self_loop_score_of_a_drifting_predictor_has_its_closed_form() -> No
 
 def msd_log(path: Path, intervals: int = 80, noise: float = 0.0) -> Path:
     """A log of the MSD under a varying input, 2 samples per interval, as a user records one."""
-    plant, dt = pinnpid.MassSpringDamper(), pinnpid.BUILTIN_PLANTS["msd"]["dt"]
     rng = np.random.default_rng(5)
-    x, t, xs, us = np.array([0.5, 0.0]), [0.0], [], []
-    for k in range(intervals):
-        u = np.array([0.6 * np.sin(0.4 * k)])
-        samples = pinnpid.simulate_zoh(plant, x, u, [dt / 2, dt])
-        xs += [x, samples[0]]
-        us += [u, u]
-        t += [t[-1] + dt / 2, t[-1] + dt]
-        x = samples[-1]
-    xs, us = np.array(xs + [x]), np.array(us + [us[-1]])
+    t, xs, us = conftest.msd_log(np.array([0.6 * np.sin(0.4 * k)]) for k in range(intervals))
     xs = xs * (1.0 + noise * rng.standard_normal(xs.shape))
-    np.savez(path, t=np.array(t), x=xs, u=us)
+    np.savez(path, t=t, x=xs, u=us)
     return path
 
 
