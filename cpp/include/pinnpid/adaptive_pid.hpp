@@ -154,8 +154,12 @@ class AdaptivePid {
     has_reference_ = false;
     gap_ = 1;
     const int n = state_size();
-    for (State* x : {&x_previous_, &r_previous_, &disturbance_, &integral_, &derivative_, &last_reference_}) x->setZero(n);
+    for (State* x : {&x_previous_, &measured_previous_, &r_previous_, &disturbance_, &integral_, &derivative_,
+                     &last_reference_}) {
+      x->setZero(n);
+    }
     prediction_.setZero(n);
+    measured_prediction_.setZero(n);
     problem_.model_bias().setZero(n);
     manual_input_.setZero(input_size());
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
@@ -585,8 +589,19 @@ class AdaptivePid {
     if (predicted) {
       const State innovation = measured - prediction_ - disturbance_;
       state = prediction_ + e.state_gain.cwiseProduct(innovation);
+      if (e.model_bias_from_measurements) {
+        // The model from the last measurement, not from the estimate (StateEstimatorSettings).
+        typename Model::Input z(1 + state_size() + input_size());
+        z(0) = settings_.dt;
+        z.template segment<kStateSize>(1, state_size()) = measured_previous_ - disturbance_;
+        z.template segment<kInputSize>(1 + state_size(), input_size()) = input_previous_;
+        model_->forward(z, measured_prediction_, workspace_);
+        const State error = measured - disturbance_ - measured_prediction_ - problem_.model_bias();
+        problem_.model_bias() += e.model_bias_gain.cwiseProduct(error);
+      } else {
+        problem_.model_bias() += e.model_bias_gain.cwiseProduct(innovation);
+      }
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
-      problem_.model_bias() += e.model_bias_gain.cwiseProduct(innovation);
     } else {
       state = measured - disturbance_;
     }
@@ -598,6 +613,7 @@ class AdaptivePid {
     }
     auto& columns = problem_.reference();
     for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_;
+    measured_previous_ = measured;
     return state;
   }
 
@@ -898,6 +914,9 @@ class AdaptivePid {
   // disturbance (StateEstimatorSettings).
   typename Model::Output prediction_;
   State disturbance_;
+  // The last measurement and the model's prediction from it (model_bias_from_measurements).
+  State measured_previous_;
+  typename Model::Output measured_prediction_;
   InputVector input_previous_;
   InputVector output_previous_;
   GainVector last_good_gains_;

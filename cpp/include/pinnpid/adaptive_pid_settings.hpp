@@ -146,6 +146,14 @@ struct BarrierSettings {
 // interval at the upright equilibrium, which left a late error of 1e-3 rad; README). state_gain
 // = 1 with both other gains 0 is the raw measurement. The first step, and the first after a
 // non-finite measurement, start from x_hat = y - d. Gains must lie in [0, 1].
+//
+// model_bias_from_measurements: w learns from the model's error between two consecutive
+// measurements instead, w = w + model_bias_gain .* (y - d - phi(dT, y_prev - d, u_prev) - w),
+// one more model evaluation per step. With state_gain < 1 (a noisy sensor) the innovation of
+// the filtered estimate answers a persistent model error slowly, or, at a higher bias gain,
+// with an oscillation of w; the measurement-to-measurement error is the one-interval model
+// error plus the difference of two noise samples, which model_bias_gain averages, so the bias
+// learns at the rate its gain says while state_gain filters what the PID law sees.
 template <typename Scalar, int N, int MaxN = N>
 struct StateEstimatorSettings {
   using StateVector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
@@ -160,6 +168,7 @@ struct StateEstimatorSettings {
   StateVector state_gain = StateVector::Ones(state_size_);
   StateVector disturbance_gain = StateVector::Zero(state_size_);
   StateVector model_bias_gain = StateVector::Zero(state_size_);
+  bool model_bias_from_measurements = false;
 };
 
 // N states and M inputs; N = M = Eigen::Dynamic with capacities MaxN, MaxM for a runtime-sized

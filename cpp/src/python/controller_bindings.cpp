@@ -245,6 +245,7 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_state_gain") s.estimator.state_gain = vector_from(v, n_, key);
     else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, n_, key);
     else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, n_, key);
+    else if (key == "estimator_model_bias_from_measurements") s.estimator.model_bias_from_measurements = py::cast<bool>(v);
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_filter_time") s.derivative_filter_time = real();
@@ -360,6 +361,8 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.estimator_state_gain = gains[0];
       options.estimator_disturbance_gain = gains[1];
       options.estimator_model_bias_gain = gains.size() == 3 ? gains[2] : 0.0;
+    } else if (key == "bias_from_measurements") {
+      options.estimator_bias_from_measurements = py::cast<bool>(value);
     } else throw py::value_error("run_scenario: unknown option '" + key + "'");
   }
   const Scenario& scenario = find_scenario(name);
@@ -493,7 +496,7 @@ void bind_controller(py::module_& mod) {
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, preset, input_rate, relative_input_rate, gain_centre, gain_smoothness, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, gains, barrier, "
-          "estimator, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
+          "estimator, bias_from_measurements, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");
   mod.def(

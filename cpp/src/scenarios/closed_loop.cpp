@@ -161,6 +161,7 @@ class AdaptiveLoop : public LoopController {
       s.estimator.disturbance_gain.setZero();
       for (int i : sc.controlled) s.estimator.disturbance_gain(i) = options.estimator_disturbance_gain;
       s.estimator.model_bias_gain.setConstant(options.estimator_model_bias_gain);
+      s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
     }
     model_->check_fits(s);
     pid_ = std::make_unique<Controller>(model_->net, s, constraint);
@@ -611,9 +612,10 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   if (options.regularization < 0.0) options.regularization = 1e-3;
   if (options.estimator_state_gain < 0.0) {
     const double noise = options.noise >= 0.0 ? options.noise : sc.noise;
-    options.estimator_state_gain = noise > 0.0 ? 0.02 : 1.0;
-    options.estimator_disturbance_gain = noise > 0.0 ? 0.02 : 0.0;
-    options.estimator_model_bias_gain = noise > 0.0 ? 0.0 : 0.3;
+    options.estimator_state_gain = noise > 0.0 ? 0.05 : 1.0;
+    options.estimator_disturbance_gain = 0.0;
+    options.estimator_model_bias_gain = noise > 0.0 ? 0.05 : 0.3;
+    options.estimator_bias_from_measurements = noise > 0.0;
   }
   return options;
 }
@@ -711,7 +713,8 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"estimator", options.estimator_state_gain >= 0.0
                                        ? std::to_string(options.estimator_state_gain) + "," +
                                              std::to_string(options.estimator_disturbance_gain) + "," +
-                                             std::to_string(options.estimator_model_bias_gain)
+                                             std::to_string(options.estimator_model_bias_gain) +
+                                             (options.estimator_bias_from_measurements ? ",measurements" : "")
                                        : "off"}};
 
   const double budget_us = options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt;

@@ -47,9 +47,11 @@ struct RunOptions {
   // "paper": the paper's (P6) with this project's measured per-step gains and mu = 0.01 (the
   // reproduction tables). "offset-free": fills what is not given with the formulation of issue
   // 15 (README, "Control quality"): input-rate S = 3000 R (30 on the manipulator and the
-  // MSD), mu = 1e-3, and the state estimator chosen by the declared sensor noise: none -> state gain 1 with the model bias (0.3), which
-  // removes the model's own bias; noisy -> state gain 0.02 with an output disturbance (0.02),
-  // which averages the noise through the model.
+  // MSD), mu = 1e-3, and the state estimator chosen by the declared sensor noise: none ->
+  // state gain 1 with the model bias (0.3), which removes the model's own bias; noisy -> state
+  // gain 0.05, which averages the noise through the model, with the model bias (0.05) learnt
+  // from consecutive measurements (an output disturbance cannot stand for an inflow into a
+  // tank, which integrates it).
   std::string preset = "paper";
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
   Eigen::VectorXd x0;                   // empty: the scenario's
@@ -102,6 +104,9 @@ struct RunOptions {
   double estimator_state_gain = -1.0;
   double estimator_disturbance_gain = 0.0;
   double estimator_model_bias_gain = 0.0;
+  // The bias learns from consecutive measurements (StateEstimatorSettings::
+  // model_bias_from_measurements) instead of the filtered innovation.
+  bool estimator_bias_from_measurements = false;
   std::vector<Fault> faults;
   // The simulated ("real") plant: its registration's default parameters with these set by name
   // (a plant that differs from the nominal model a PINN was trained on). nominal-mpc, the

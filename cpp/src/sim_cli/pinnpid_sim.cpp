@@ -8,7 +8,7 @@
 //               [--horizon N] [--mu MU] [--input-rate S | --relative-input-rate S/R] [--gain-centre zero|initial|fixed|tuned|last]
 //               [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--preview]
 //               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
-//               [--estimator L,LD[,LW]] [--fault KIND@START+STEPS ...]
+//               [--estimator L,LD[,LW]] [--bias-from-measurements] [--fault KIND@START+STEPS ...]
 //               [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
@@ -32,7 +32,8 @@
 // --estimator L,LD[,LW] makes the adaptive controller act on the estimate of a constant-gain
 // observer on its model (state gain L on every coordinate, output-disturbance gain LD on the
 // controlled ones, model-bias gain LW on every coordinate; AdaptivePidSettings::estimator)
-// instead of the raw measurement.
+// instead of the raw measurement; --bias-from-measurements makes the bias learn from
+// consecutive measurements (StateEstimatorSettings::model_bias_from_measurements).
 //
 // --realtime runs the loop as a real-time thread (pinnpid/realtime.hpp: SCHED_FIFO at --priority P,
 // default 80; pinned to --cpu N, default the last online CPU; memory locked; stack pre-faulted)
@@ -68,7 +69,7 @@ void usage(std::ostream& out) {
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--preview] [--estimator L,LD[,LW]]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--preview] [--estimator L,LD[,LW]] [--bias-from-measurements]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -143,6 +144,7 @@ int main(int argc, char** argv) {
         options.estimator_disturbance_gain = gains(1);
         options.estimator_model_bias_gain = gains.size() == 3 ? gains(2) : 0.0;
       }
+      else if (flag == "--bias-from-measurements") options.estimator_bias_from_measurements = true;
       else if (flag == "--gain-schedule") options.gain_schedule = value();
       else if (flag == "--derivative") options.derivative = value();
       else if (flag == "--quadrature") options.quadrature = value();

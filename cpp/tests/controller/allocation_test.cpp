@@ -59,11 +59,13 @@ template <class Model, class Settings, class Constraint = pinnpid::NoGainConstra
 void expect_allocation_free(const Model& model, Settings settings, typename Settings::StateVector x0,
                             typename Settings::StateVector target, const char* what) {
   for (GainSchedule schedule : {GainSchedule::kHeld, GainSchedule::kPerStep, GainSchedule::kOneStepAhead}) {
-    for (int variant = 0; variant < 6; ++variant) {
+    for (int variant = 0; variant < 7; ++variant) {
       const bool deterministic = variant != 1;
       settings.gain_schedule = schedule;
       settings.deterministic = deterministic;
-      settings.estimator.enabled = variant == 2;  // with the state estimator and its model bias
+      // With the state estimator and its model bias (variant 6: learnt from the measurements).
+      settings.estimator.enabled = variant == 2 || variant == 6;
+      settings.estimator.model_bias_from_measurements = variant == 6;
       // With the terms beyond the paper: input rate, Theta towards the last gains, smoothness.
       settings.input_rate_weight.setConstant(variant == 3 ? 1 : 0);
       settings.gain_regularization = variant == 3 ? pinnpid::GainRegularization::kTowardsLastGains

@@ -149,6 +149,40 @@ TEST(StateEstimator, ModelBiasLearnsAConstantModelErrorAndTheLoopIsOffsetFree) {
   EXPECT_EQ(t.disturbance[last], State::Zero());
 }
 
+// model_bias_from_measurements, under sensor noise with a filtering state gain (0.05): the bias
+// learns the same constant push from consecutive measurements. The mean over the last 150
+// steps is compared (the noise, sigma 1e-3 on z, moves each step's bias by about
+// sqrt(gain / (2 - gain)) sqrt(2) sigma = 3e-4; the mean of 150 correlated steps, whose
+// correlation time is 1 / gain = 20 steps, by about 3e-4 / sqrt(150 / 40) = 1.6e-4, 8 % of
+// the push on z). The innovation of the filtered estimate, at the same gains, is printed beside.
+TEST(StateEstimator, ModelBiasFromMeasurementsLearnsTheModelErrorUnderNoise) {
+  const auto model = pinnpid_test::load_msd<double>();
+  const State push(2e-3, 2e-2);
+  auto innovation = estimator_settings(model, 0.05, 0.0);
+  innovation.estimator.model_bias_gain.setConstant(0.05);
+  auto measurements = innovation;
+  measurements.estimator.model_bias_from_measurements = true;
+  const double sigma = 1e-3;
+  const LoopTrace a = run_loop(model, innovation, 300, State::Zero(), sigma, push);
+  const LoopTrace b = run_loop(model, measurements, 300, State::Zero(), sigma, push);
+  State mean_a = State::Zero(), mean_b = State::Zero();
+  for (std::size_t k = 150; k < 300; ++k) {
+    mean_a += a.model_bias[k] / 150.0;
+    mean_b += b.model_bias[k] / 150.0;
+  }
+  std::printf("mean bias over steps 150-299: from measurements (%.4g, %.4g), from the innovation (%.4g, %.4g), "
+              "true (%.4g, %.4g); at step 40: (%.4g, %.4g) and (%.4g, %.4g)\n",
+              mean_b(0), mean_b(1), mean_a(0), mean_a(1), push(0), push(1), b.model_bias[40](0), b.model_bias[40](1),
+              a.model_bias[40](0), a.model_bias[40](1));
+  // What it is for: at step 40 the measurements have taught the bias most of the push on z, the
+  // filtered innovation a few per cent of it (measured: 86 % and 3 %).
+  EXPECT_GT(b.model_bias[40](0), 0.5 * push(0));
+  EXPECT_LT(a.model_bias[40](0), 0.5 * push(0));
+  EXPECT_LT(std::fabs(mean_b(0) - push(0)), 0.25 * push(0));
+  EXPECT_LT(std::fabs(mean_b(1) - push(1)), 0.25 * push(1));
+  for (std::size_t k = 0; k < b.input.size(); ++k) ASSERT_TRUE(b.model_bias[k].allFinite()) << "step " << k;
+}
+
 // Sensor noise is averaged through the model: the estimate is closer to the truth than the
 // measurement, and the applied input varies less than on the raw measurement.
 TEST(StateEstimator, AveragesSensorNoiseThroughTheModel) {
