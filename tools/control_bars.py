@@ -19,7 +19,7 @@ tools/tune_fixed_pid.py) and the exact-model MPC (`nominal-mpc`) on the CVODE pl
 It prints one table per case and, with --check, exits 1 if a bar fails. --deterministic N runs
 the adaptive controller with N iterations per step instead of the time budget (for exploring
 settings quickly; the bars are meant at the budget). --set takes run_scenario keys
-(`--set input_rate=30 --set estimator=1,0,0.3`).
+(`--set input_rate=30 --set estimator=1,0,0.3 --set bias_from_measurements=true`).
 """
 from __future__ import annotations
 
@@ -168,6 +168,9 @@ def parse_value(text: str) -> Any:
     parts = text.split(",")
     values = []
     for p in parts:
+        if p.lower() in ("true", "false"):
+            values.append(p.lower() == "true")
+            continue
         try:
             values.append(float(p))
         except ValueError:

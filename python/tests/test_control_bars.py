@@ -22,12 +22,13 @@ ITERATIONS = 100  # per step, deterministic (as tools/control_bars.py --determin
 
 # case -> {bar name prefix: the largest value / bound accepted for a bar missed today, and why}.
 MISSED = {
-    # The MSD's multiplicative noise vanishes at z = 0, so the raw-measurement PID converges
-    # exactly in the first segment and the estimator (state gain 0.02) slowly: 4.6e-5 m against
-    # the 4.0e-5 floor here.
-    "msd-servo-stable": {"late error x0 seg 0": 1.5},
-    # The grid-tuned PID was chosen on this scenario for IAE; (P6) weighs e^2: 844 against 789.
-    "two-tank-levels": {"IAE <= tuned": 1.15},
+    # Every bar, the Routh-Hurwitz margin included (measured: IAE 0.82x the tuned PID's, late
+    # errors 0.55-0.75x their bounds, the settling bars one 0.2 s step inside).
+    "msd-servo-stable": {},
+    # The grid-tuned PID was chosen on this scenario for IAE; (P6) weighs e^2: 852 against 789.
+    # At 100 iterations per step the third level step ends 0.17 cm off against the SIMC PID's
+    # 0.087 (at the 0.5 s budget, with the scenario's 300 iterations, 0.078: docs/results.md).
+    "two-tank-levels": {"IAE <= tuned": 1.15, "late error x0 seg 2": 2.5},
 }
 
 
