@@ -135,6 +135,13 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
     estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
                                      estimator=(0.02, 0.02))
     assert not np.array_equal(raw["input"], estimated["input"])
+    # The model bias learnt from the filtered innovation or from consecutive measurements.
+    innovation = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                                      estimator=(0.05, 0.0, 0.05))
+    measurements = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                                        estimator=(0.05, 0.0, 0.05), bias_from_measurements=True)
+    assert not np.array_equal(innovation["input"], measurements["input"])
+    assert measurements["metrics"]["settings"]["estimator"].endswith(",measurements")
 
 
 def test_the_model_bias_is_learnt_from_the_innovation() -> None:
