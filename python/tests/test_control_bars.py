@@ -35,7 +35,12 @@ MISSED = {
 @pytest.mark.parametrize("label", sorted(MISSED))
 def test_the_offset_free_preset_meets_its_bars(label: str) -> None:
     case = next(c for c in control_bars.CASES if c.label == label)
-    result = control_bars.check_case(case, {"preset": "offset-free"}, 20000.0, ITERATIONS)
+    try:
+        result = control_bars.check_case(case, {"preset": "offset-free"}, 20000.0, ITERATIONS)
+    except ValueError as error:
+        if "needs the Ipopt baselines" not in str(error):
+            raise
+        pytest.skip(f"the settling bars compare with the exact-model MPC, absent here: {error}")
     assert len(result.bars) >= 4
     for bar in result.bars:
         allowed = [ratio for prefix, ratio in MISSED[label].items() if bar.what.startswith(prefix)]
