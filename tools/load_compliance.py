@@ -2,7 +2,7 @@
 """Budget compliance of the adaptive controller while both cores are kept busy.
 
 For each budget B (1 ms and 20 ms by default) runs `pinnpid-sim --scenario
-manipulator-regulation --controller adaptive --budget-us B` twice while `stress-ng --cpu N`
+manipulator-regulation --controller adaptive --preset paper --budget-us B` twice while `stress-ng --cpu N`
 keeps every core busy (bounded by its own --timeout): as an ordinary process back to back
 (pinnpid-sim's default: the next step starts when the plant has advanced), as an ordinary process
 paced at a period (`--period-us`, 5 B by default: it sleeps between steps, as a deployed loop
@@ -60,7 +60,8 @@ class Compliance:
 
 
 def run(sim: Path, budget_us: float, period_us: float, realtime: bool) -> Compliance:
-    command = [str(sim), "--scenario", "manipulator-regulation", "--controller", "adaptive",
+    # The paper preset, with which docs/reliability.md measured it (one budget scheduler for all).
+    command = [str(sim), "--scenario", "manipulator-regulation", "--controller", "adaptive", "--preset", "paper",
                "--budget-us", f"{budget_us:g}", "--json"]
     if period_us > 0:
         command += ["--period-us", f"{period_us:g}"]

@@ -245,10 +245,19 @@ def state_name(run: Run, i: int) -> str:
 
 
 def run_labels(runs: list[Run]) -> list[str]:
-    """Legend label per run: the controller name, with the directory name where names repeat."""
+    """Legend label per run: the controller name, where names repeat with the adaptive controller's
+    preset where that tells the runs apart, else with the directory name."""
     names = [r.controller for r in runs]
-    return [f"{name} ({r.directory.name})" if names.count(name) > 1 else name
-            for name, r in zip(names, runs)]
+    presets = [r.metrics.get("settings", {}).get("preset", "") for r in runs]
+
+    def label(name: str, preset: str, r: Run) -> str:
+        if names.count(name) == 1:
+            return name
+        if preset and list(zip(names, presets)).count((name, preset)) == 1:
+            return f"{name} ({preset})"
+        return f"{name} ({r.directory.name})"
+
+    return [label(name, preset, r) for name, preset, r in zip(names, presets, runs)]
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

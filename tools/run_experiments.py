@@ -10,14 +10,15 @@ manipulator-servo and msd-servo (`OUT/budget_sweep_<scenario>.{json,png}`), and 
 `OUT/summary.json` and `OUT/summary.md` (the tables of the README). --quick runs only
 manipulator-servo and msd-servo without the sweep.
 
-Controllers (labels):
+Controllers (labels; every adaptive-* but adaptive-offset-free runs --preset paper, the paper's
+formulation, which these tables reproduce):
     fixed              the paper's fixed-gain PID (the same PID law, gains never adapted)
     tuned              the same PID law with the grid-tuned gains (tools/tune_fixed_pid.py)
     adaptive-held-mu1  AdaptivePid as the paper states it: one gain vector over the horizon, mu = 1
     adaptive-mu1       AdaptivePid, per-step gains, the paper's mu = 1
     adaptive-held      AdaptivePid, one gain vector over the horizon, mu = 0.01
-    adaptive           AdaptivePid with this project's defaults: per-step gains, mu = 0.01
-    adaptive-offset-free  AdaptivePid with --preset offset-free (README, "Control quality")
+    adaptive           AdaptivePid, the paper preset: per-step gains, mu = 0.01
+    adaptive-offset-free  AdaptivePid with the default preset, offset-free (README, "Control quality")
     pinn-mpc           problem (P3) on the PINN, Ipopt (NKFB22's method)
     nominal-mpc        problem (P3) on the plant's own equations, Ipopt (the model-based bound)
     adaptive-estimator (msd-servo, msd-servo-stable) AdaptivePid on its state estimator's
@@ -35,13 +36,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
+PAPER = ["--controller", "adaptive", "--preset", "paper"]
 CONTROLLERS: dict[str, list[str]] = {
     "fixed": ["--controller", "fixed"],
     "tuned": ["--controller", "tuned"],
-    "adaptive-held-mu1": ["--controller", "adaptive", "--gain-schedule", "held", "--mu", "1"],
-    "adaptive-mu1": ["--controller", "adaptive", "--mu", "1"],
-    "adaptive-held": ["--controller", "adaptive", "--gain-schedule", "held"],
-    "adaptive": ["--controller", "adaptive"],
+    "adaptive-held-mu1": [*PAPER, "--gain-schedule", "held", "--mu", "1"],
+    "adaptive-mu1": [*PAPER, "--mu", "1"],
+    "adaptive-held": [*PAPER, "--gain-schedule", "held"],
+    "adaptive": PAPER,
     "adaptive-offset-free": ["--controller", "adaptive", "--preset", "offset-free"],
     "pinn-mpc": ["--controller", "pinn-mpc"],
     "nominal-mpc": ["--controller", "nominal-mpc"],
@@ -49,7 +51,7 @@ CONTROLLERS: dict[str, list[str]] = {
 # Scenario-specific runs, after those above: the adaptive controller on the estimate of its
 # state estimator (AdaptivePidSettings::estimator) instead of the raw noisy measurement, with
 # mu = 1e-3 so that the integral gain can hold the input the spring needs (README).
-ESTIMATOR = ["--controller", "adaptive", "--estimator", "0.02,0.02", "--mu", "0.001"]
+ESTIMATOR = [*PAPER, "--estimator", "0.02,0.02", "--mu", "0.001"]
 EXTRA_CONTROLLERS: dict[str, dict[str, list[str]]] = {
     "msd-servo": {"adaptive-estimator": ESTIMATOR},
     "msd-servo-stable": {"adaptive-estimator": ESTIMATOR},
@@ -143,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             for controller in SWEEP_CONTROLLERS:
                 for budget in SWEEP_BUDGETS_MS:
                     print(f"sweep {scenario} / {controller} / {budget} ms ...", flush=True)
-                    m = run_sim(args.sim, ["--scenario", scenario, "--controller", controller,
+                    m = run_sim(args.sim, ["--scenario", scenario, *CONTROLLERS[controller],
                                            "--budget-us", str(budget * 1e3)])
                     points.append({"controller": controller, "budget_ms": budget,
                                    "iae": [c["iae"] for c in m["coordinates"]],

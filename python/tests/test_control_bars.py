@@ -1,4 +1,4 @@
-"""tools/control_bars.py: the bars of issue 15 that the `offset-free` preset meets, held with the
+"""tools/control_bars.py: the bars of issue 15 that the default (`offset-free`) preset meets, held with the
 committed models at a fixed iteration count (deterministic: the timed bars at 20 ms and 2 ms are
 docs/results.md's table, which a loaded CI machine cannot reproduce), and the table it prints.
 
@@ -33,10 +33,10 @@ MISSED = {
 
 
 @pytest.mark.parametrize("label", sorted(MISSED))
-def test_the_offset_free_preset_meets_its_bars(label: str) -> None:
+def test_the_default_preset_meets_its_bars(label: str) -> None:
     case = next(c for c in control_bars.CASES if c.label == label)
     try:
-        result = control_bars.check_case(case, {"preset": "offset-free"}, 20000.0, ITERATIONS)
+        result = control_bars.check_case(case, {}, 20000.0, ITERATIONS)  # no settings: the defaults
     except ValueError as error:
         if "needs the Ipopt baselines" not in str(error):
             raise

@@ -131,9 +131,10 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
     assert 0.1 < second["predicted_states"][0][0] < 0.2
     with pytest.raises(ValueError, match="estimator's state_gain, disturbance_gain and model_bias_gain must lie in"):
         pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_state_gain": [2.0, 0.5]})
-    raw = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5)
-    estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
-                                     estimator=(0.02, 0.02))
+    raw = pinnpid.run_scenario("msd-servo", controller="adaptive", preset="paper", deterministic=True,
+                               max_iterations=5)
+    estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", preset="paper", deterministic=True,
+                                     max_iterations=5, estimator=(0.02, 0.02))
     assert not np.array_equal(raw["input"], estimated["input"])
     # The model bias learnt from the filtered innovation or from consecutive measurements.
     innovation = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
@@ -156,7 +157,7 @@ def test_the_model_bias_is_learnt_from_the_innovation() -> None:
 
 
 def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> None:
-    base = {"deterministic": True, "max_iterations": 5}
+    base = {"preset": "paper", "deterministic": True, "max_iterations": 5}
     plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
     for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
@@ -178,15 +179,22 @@ def test_the_relative_input_rate_is_a_multiple_of_the_input_weight() -> None:
     # The two tanks' R is 1e-3: S = 3000 R is S = 3, and the offset-free preset's rate weight
     # is that where no --input-rate is given (not the absolute 30 of the paper's plants).
     base = {"deterministic": True, "max_iterations": 5}
-    absolute = pinnpid.run_scenario("two-tank-levels", "adaptive", input_rate=3.0, **base)
-    relative = pinnpid.run_scenario("two-tank-levels", "adaptive", relative_input_rate=3000.0, **base)
+    absolute = pinnpid.run_scenario("two-tank-levels", "adaptive", preset="paper", input_rate=3.0, **base)
+    relative = pinnpid.run_scenario("two-tank-levels", "adaptive", preset="paper", relative_input_rate=3000.0, **base)
     np.testing.assert_array_equal(absolute["input"], relative["input"])
-    assert not np.array_equal(absolute["input"], pinnpid.run_scenario("two-tank-levels", "adaptive", input_rate=30.0,
-                                                                      **base)["input"])
-    preset = pinnpid.run_scenario("two-tank-levels", "adaptive", preset="offset-free", **base)
+    assert not np.array_equal(absolute["input"], pinnpid.run_scenario("two-tank-levels", "adaptive", preset="paper",
+                                                                      input_rate=30.0, **base)["input"])
+    # The default preset is offset-free; the flags given override it.
+    default = pinnpid.run_scenario("two-tank-levels", "adaptive", **base)
     spelt = pinnpid.run_scenario("two-tank-levels", "adaptive", preset="offset-free", input_rate=3.0, **base)
-    np.testing.assert_array_equal(preset["input"], spelt["input"])
-    assert preset["metrics"]["settings"]["input_rate"] == "3000.000000 x R"
+    np.testing.assert_array_equal(default["input"], spelt["input"])
+    assert default["metrics"]["settings"]["preset"] == "offset-free"
+    assert default["metrics"]["settings"]["input_rate"] == "3000.000000 x R"
+    assert not np.array_equal(default["input"], absolute["input"])  # the preset's estimator
+    # The preset is the adaptive controller's: the fixed PID stays the PID law on the measurement.
+    fixed = pinnpid.run_scenario("msd-servo", "fixed", preset="offset-free")
+    np.testing.assert_array_equal(fixed["input"], pinnpid.run_scenario("msd-servo", "fixed", preset="paper")["input"])
+    assert fixed["metrics"]["settings"]["preset"] == "-"
 
 
 def test_the_pid_block_api_from_python() -> None:

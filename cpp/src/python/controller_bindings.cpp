@@ -494,7 +494,7 @@ void bind_controller(py::module_& mod) {
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
-          "derivative, quadrature, horizon, preview, mu, preset, input_rate, relative_input_rate, gain_centre, gain_smoothness, "
+          "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, gains, barrier, "
           "estimator, bias_from_measurements, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "

@@ -602,12 +602,14 @@ std::vector<FaultMetrics> compute_fault_metrics(const Scenario& sc, const std::v
 
 namespace {
 
-// The preset's settings where the options leave them at their "not given" values.
+// The preset's settings where the options leave them at their "not given" values; for the
+// adaptive controller only (fixed and tuned run the same controller with frozen gains, which
+// must stay the plain PID law on the measurement; the MPCs have their own settings).
 RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
-  if (options.preset == "paper") return options;
-  if (options.preset != "offset-free") {
+  if (options.preset != "paper" && options.preset != "offset-free") {
     throw std::invalid_argument("unknown preset '" + options.preset + "' (paper, offset-free)");
   }
+  if (options.preset == "paper" || options.controller != "adaptive") return options;
   if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
   if (options.regularization < 0.0) options.regularization = 1e-3;
   if (options.estimator_state_gain < 0.0) {
@@ -684,7 +686,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
     result.gain_names = sc.gain_names;
   }
   result.settings = {{"model", options.controller == "nominal-mpc" ? "plant equations (RK4, 50 steps)" : path},
-                     {"preset", options.preset},
+                     {"preset", options.controller == "adaptive" ? options.preset : "-"},
                      {"plant_parameters", parts.parameters},
                      {"plant_changes", std::to_string(changes.size())},
                      {"horizon", std::to_string(horizon)},

@@ -44,15 +44,16 @@ PlantChange parse_plant_change(const std::string& text);
 
 struct RunOptions {
   std::string controller = "adaptive";  // adaptive | fixed | tuned | pinn-mpc | nominal-mpc
-  // "paper": the paper's (P6) with this project's measured per-step gains and mu = 0.01 (the
-  // reproduction tables). "offset-free": fills what is not given with the formulation of issue
-  // 15 (README, "Control quality"): input-rate S = 3000 R (30 on the manipulator and the
-  // MSD), mu = 1e-3, and the state estimator chosen by the declared sensor noise: none ->
+  // Applies to the adaptive controller only. "offset-free" (the default: it meets more of the
+  // control-quality bars than "paper" at 20 ms and at 2 ms, docs/results.md) fills what is not
+  // given with the formulation of issue 15: input-rate S = 3000 R (30 on the manipulator and
+  // the MSD), mu = 1e-3, and the state estimator chosen by the declared sensor noise: none ->
   // state gain 1 with the model bias (0.3), which removes the model's own bias; noisy -> state
   // gain 0.05, which averages the noise through the model, with the model bias (0.05) learnt
   // from consecutive measurements (an output disturbance cannot stand for an inflow into a
-  // tank, which integrates it).
-  std::string preset = "paper";
+  // tank, which integrates it). "paper": the paper's (P6) with this project's per-step gains and
+  // mu = 0.01, nothing filled in (the reproduction tables).
+  std::string preset = "offset-free";
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
   Eigen::VectorXd x0;                   // empty: the scenario's
   double budget_us = -1.0;              // per-step budget; < 0: 10 % of dt

@@ -12,8 +12,8 @@
 //               [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
-// --preset offset-free runs the formulation of issue 15 (RunOptions::preset; the flags given
-// override it), --preset paper (the default) the paper's. --input-rate S sets the rate weight on
+// --preset offset-free (the default) runs the formulation of issue 15 (RunOptions::preset; the
+// flags given override it), --preset paper the paper's. --input-rate S sets the rate weight on
 // every input, --relative-input-rate K sets S = K R (R the scenario's input weight), which
 // carries over between plants (RunOptions::relative_input_rate).
 //
@@ -64,7 +64,7 @@ using namespace pinnpid::scenarios;
 
 void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|tuned|pinn-mpc|nominal-mpc [--model FILE]\n"
-         "         [--preset paper|offset-free]\n"
+         "         [--preset offset-free|paper (default offset-free)]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"

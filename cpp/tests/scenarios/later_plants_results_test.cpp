@@ -21,6 +21,7 @@ constexpr int kTwoTankIterations = 300;
 
 double iae_of(const std::string& scenario, const std::string& controller, RunResult* kept = nullptr,
               RunOptions options = {}) {
+  options.preset = "paper";  // the rows of docs/results.md these tests hold; the default's bars: test_control_bars.py
   options.controller = controller;
   options.deterministic = true;
   options.max_iterations = scenario.rfind("dc-motor", 0) == 0 ? kDcMotorIterations : kTwoTankIterations;

@@ -16,8 +16,11 @@ namespace {
 
 using namespace pinnpid::scenarios;
 
+// The paper's formulation: these tests hold the reproduction tables (docs/results.md); the
+// default preset's bars are python/tests/test_control_bars.py's.
 RunOptions deterministic(const std::string& controller, const std::string& scenario) {
   RunOptions options;
+  options.preset = "paper";
   options.controller = controller;
   options.deterministic = true;
   options.max_iterations = scenario.rfind("manipulator", 0) == 0 ? 150 : 500;
