@@ -159,8 +159,10 @@ def test_the_model_bias_is_learnt_from_the_innovation() -> None:
 def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> None:
     base = {"preset": "paper", "deterministic": True, "max_iterations": 5}
     plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
-    for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)}):
+    for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)},
+                  {"learning_rate": 0.03}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
+    assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
     stable = pinnpid.run_scenario("msd-servo-stable", "adaptive", **base)
     assert not np.array_equal(stable["gains"],
                               pinnpid.run_scenario("msd-servo-stable", "adaptive", barrier=(1.0, 1.0), **base)["gains"])

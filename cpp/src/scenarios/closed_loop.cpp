@@ -148,6 +148,7 @@ class AdaptiveLoop : public LoopController {
     }
     s.gain_regularization = parse_gain_centre(options.gain_centre);
     s.gain_smoothness_weight = options.gain_smoothness;
+    if (options.learning_rate > 0.0) s.adam.learning_rate = options.learning_rate;
     s.derivative_filter_time = options.derivative_filter;
     s.anti_windup_strategy = parse_anti_windup(options.anti_windup);
     if (options.tracking_time_constant > 0.0) s.tracking_time_constant = options.tracking_time_constant;
@@ -704,6 +705,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                         : std::to_string(options.relative_input_rate) + " x R"},
                      {"gain_centre", options.gain_centre},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
+                     {"learning_rate", std::to_string(options.learning_rate > 0.0 ? options.learning_rate : AdamSettings{}.learning_rate)},
                      {"derivative_filter", std::to_string(options.derivative_filter)},
                      {"anti_windup", options.anti_windup},
                      {"tracking_time_constant", std::to_string(options.tracking_time_constant)},

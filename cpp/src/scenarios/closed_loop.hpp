@@ -79,6 +79,7 @@ struct RunOptions {
   double relative_input_rate = 0.0;
   std::string gain_centre = "zero";
   double gain_smoothness = 0.0;
+  double learning_rate = -1.0;  // Adam's; <= 0: AdamSettings' default (the paper's 1e-2)
   // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:
   // the settings' default (the paper's 1e4 -> 1e-3).
   // T_f of the derivative filter [s] (AdaptivePidSettings::derivative_filter_time); 0: none.
