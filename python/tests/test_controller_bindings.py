@@ -160,9 +160,10 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     base = {"preset": "paper", "deterministic": True, "max_iterations": 5}
     plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
     for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)},
-                  {"learning_rate": 0.03}):
+                  {"learning_rate": 0.03}, {"error_penalty_width": 0.05}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
     assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
+    assert plain["metrics"]["settings"]["error_penalty_width"] == "0.000000 x box half-width"  # quadratic
     stable = pinnpid.run_scenario("msd-servo-stable", "adaptive", **base)
     assert not np.array_equal(stable["gains"],
                               pinnpid.run_scenario("msd-servo-stable", "adaptive", barrier=(1.0, 1.0), **base)["gains"])
@@ -254,6 +255,8 @@ def test_the_anti_windup_rate_limit_and_deadband_keys() -> None:
         pinnpid.AdaptivePid(MSD, {**msd, "input_rate_limit": [0.0]})
     with pytest.raises(ValueError, match="error_deadband must be finite and non-negative"):
         pinnpid.AdaptivePid(MSD, {**msd, "error_deadband": [-1.0, 0.0]})
+    with pytest.raises(ValueError, match="error_penalty_width must be finite and non-negative"):
+        pinnpid.AdaptivePid(MSD, {**msd, "error_penalty_width": [float("nan"), 0.0]})
     with pytest.raises(ValueError, match="kBackCalculation needs kPerCoordinate"):
         pinnpid.AdaptivePid(MSD, {"gain_lower": [0] * 6, "gain_upper": [1] * 6, "gain_structure": "full_matrix",
                                   "anti_windup_strategy": "back_calculation"})

@@ -423,6 +423,9 @@ class AdaptivePid {
     if (!(s.error_deadband.array() >= Scalar(0)).all() || !s.error_deadband.allFinite()) {
       return "error_deadband must be finite and non-negative";
     }
+    if (!(s.error_penalty_width.array() >= Scalar(0)).all() || !s.error_penalty_width.allFinite()) {
+      return "error_penalty_width must be finite and non-negative";
+    }
     if (!(s.input_rate_limit.array() > Scalar(0)).all()) return "input_rate_limit must be positive (+inf: off)";
     if (!((s.estimator.state_gain.array() >= Scalar(0)).all() && (s.estimator.state_gain.array() <= Scalar(1)).all() &&
           (s.estimator.disturbance_gain.array() >= Scalar(0)).all() &&
@@ -443,7 +446,7 @@ class AdaptivePid {
   // given vectors of other sizes).
   static bool sized(const Settings& s, int n, int m) noexcept {
     for (const auto* x : {&s.state_weight, &s.terminal_weight, &s.reference_init, &s.setpoint_weight,
-                          &s.derivative_setpoint_weight, &s.error_deadband, &s.state_domain.lower, &s.state_domain.upper,
+                          &s.derivative_setpoint_weight, &s.error_deadband, &s.error_penalty_width, &s.state_domain.lower, &s.state_domain.upper,
                           &s.estimator.state_gain, &s.estimator.disturbance_gain, &s.estimator.model_bias_gain}) {
       if (x->size() != n) return false;
     }

@@ -205,6 +205,11 @@ struct AdaptivePidSettings {
   StateVector state_weight = StateVector::Ones(state_size_);      // diagonal of Q
   InputVector input_weight = InputVector::Constant(input_size_, Scalar(0.01));  // diagonal of R
   StateVector terminal_weight = StateVector::Ones(state_size_);   // diagonal of Q_T
+  // Width d_i of a pseudo-Huber error penalty per state coordinate, in the stage and terminal
+  // terms: q_i e_i^2 becomes q_i e_i^2 2 / (1 + sqrt(1 + (e_i / d_i)^2)), which is q_i e_i^2
+  // for |e_i| << d_i and 2 q_i d_i |e_i| for |e_i| >> d_i, so that errors beyond d weigh as in
+  // the IAE instead of growing quadratically. 0: the paper's quadratic e'Q e.
+  StateVector error_penalty_width = StateVector::Zero(state_size_);
   Scalar regularization_weight = Scalar(1);           // mu
   GainRegularization gain_regularization = GainRegularization::kTowardsZero;  // F_c of Theta
   // Diagonal of S in the input-rate term (dT/2) sum_j (u_j - u_{j-1})' S (u_j - u_{j-1}),

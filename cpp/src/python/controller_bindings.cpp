@@ -226,6 +226,7 @@ class ControllerImpl final : public ControllerHandle {
     }
     else if (key == "tracking_time_constant") s.tracking_time_constant = real();
     else if (key == "error_deadband") s.error_deadband = vector_from(v, n_, key);
+    else if (key == "error_penalty_width") s.error_penalty_width = vector_from(v, n_, key);
     else if (key == "input_rate_limit") s.input_rate_limit = vector_from(v, m_, key);
     else if (key == "adam_learning_rate") s.adam.learning_rate = real();
     else if (key == "adam_beta1") s.adam.beta1 = real();
@@ -338,6 +339,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "tracking_time_constant") options.tracking_time_constant = py::cast<double>(value);
     else if (key == "input_rate_limit") options.input_rate_limit = py::cast<double>(value);
     else if (key == "error_deadband") options.error_deadband = py::cast<double>(value);
+    else if (key == "error_penalty_width") options.error_penalty_width = py::cast<double>(value);
     else if (key == "gains") options.gains = vector_from(value, -1, key);
     else if (key == "faults") {
       for (const auto& text : py::cast<std::vector<std::string>>(value)) options.faults.push_back(parse_fault(text));
@@ -496,7 +498,7 @@ void bind_controller(py::module_& mod) {
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, "
-          "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, gains, barrier, "
+          "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), gains, barrier, "
           "estimator, bias_from_measurements, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");

@@ -153,7 +153,11 @@ class AdaptiveLoop : public LoopController {
     s.anti_windup_strategy = parse_anti_windup(options.anti_windup);
     if (options.tracking_time_constant > 0.0) s.tracking_time_constant = options.tracking_time_constant;
     if (options.input_rate_limit > 0.0) s.input_rate_limit.setConstant(options.input_rate_limit);
-    for (int i : sc.controlled) s.error_deadband(i) = options.error_deadband;
+    for (int i : sc.controlled) {
+      s.error_deadband(i) = options.error_deadband;
+      s.error_penalty_width(i) =
+          options.error_penalty_width * 0.5 * (s.state_domain.upper(i) - s.state_domain.lower(i));
+    }
     if (options.barrier_rho_start > 0.0) s.barrier.rho_start = options.barrier_rho_start;
     if (options.barrier_rho_end > 0.0) s.barrier.rho_end = options.barrier_rho_end;
     if (options.estimator_state_gain >= 0.0) {
@@ -711,6 +715,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"tracking_time_constant", std::to_string(options.tracking_time_constant)},
                      {"input_rate_limit", std::to_string(options.input_rate_limit)},
                      {"error_deadband", std::to_string(options.error_deadband)},
+                     {"error_penalty_width", std::to_string(options.error_penalty_width) + " x box half-width"},
                      {"barrier", options.barrier_rho_start > 0.0 ? std::to_string(options.barrier_rho_start) + "," +
                                                                         std::to_string(options.barrier_rho_end)
                                                                   : "default"},

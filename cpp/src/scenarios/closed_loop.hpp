@@ -92,6 +92,10 @@ struct RunOptions {
   double tracking_time_constant = 0.0;
   double input_rate_limit = 0.0;
   double error_deadband = 0.0;
+  // The pseudo-Huber width of the cost's error term (AdaptivePidSettings::error_penalty_width)
+  // on the controlled coordinates, as a fraction of each one's state-box half-width (so that
+  // one value carries over between plants); 0: the quadratic e'Q e.
+  double error_penalty_width = 0.0;
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;

@@ -66,8 +66,10 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       // With the state estimator and its model bias (variant 6: learnt from the measurements).
       settings.estimator.enabled = variant == 2 || variant == 6;
       settings.estimator.model_bias_from_measurements = variant == 6;
-      // With the terms beyond the paper: input rate, Theta towards the last gains, smoothness.
+      // With the terms beyond the paper: input rate, Theta towards the last gains, smoothness,
+      // the pseudo-Huber error penalty.
       settings.input_rate_weight.setConstant(variant == 3 ? 1 : 0);
+      settings.error_penalty_width.setConstant(variant == 3 ? 0.1f : 0.0f);
       settings.gain_regularization = variant == 3 ? pinnpid::GainRegularization::kTowardsLastGains
                                                   : pinnpid::GainRegularization::kTowardsZero;
       settings.gain_smoothness_weight = variant == 3 ? 0.1f : 0.0f;

@@ -65,10 +65,12 @@ std::vector<Case> cases() {
 }
 
 // The terms beyond the paper's (P6), with weights large enough to matter in the gradient:
-// S (input rate) from a non-zero previous input, Theta centred on the initial gains, and the
-// smoothness of the per-step schedule.
+// S (input rate) from a non-zero previous input, Theta centred on the initial gains, the
+// smoothness of the per-step schedule, and the pseudo-Huber error penalty (width 0.1: the
+// saturating cases' errors far beyond it, the others' within it).
 template <class Settings>
 void set_extra_terms(Settings& s, double previous_input) {
+  s.error_penalty_width.setConstant(0.1);
   s.input_rate_weight.setConstant(1.0);
   s.gain_smoothness_weight = 0.3;
   s.gain_regularization = pinnpid::GainRegularization::kTowardsInitialGains;
@@ -252,6 +254,36 @@ TEST(ModelBiasGradient, MatchesCentralDifferencesWithALearntBias) {
     const double without = unbiased.cost(x, reference, parameters.data());
     EXPECT_GT(std::fabs(with - without), 1e-6 * std::fabs(without));
   }
+}
+
+// The pseudo-Huber error penalty (on the two angles) is the quadratic one for errors far inside
+// its width (to rounding) and grows linearly far outside it: p(e) / e^2 = 2 / (1 + sqrt(1 +
+// (e/d)^2)) >= 2 / (2 + |e|/d), so with angle errors below pi the cost of the same rollout is at
+// least 2 / (2 + pi/d) of the quadratic one, and below it; halving d lowers it.
+TEST(ErrorPenalty, IsQuadraticInsideItsWidthAndLinearFarOutside) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  auto settings = pinnpid_test::manipulator_settings(model);
+  settings.deterministic = true;
+  settings.regularization_weight = 0.0;  // the error and input terms alone
+  const auto cost_with = [&](double width, const Eigen::Vector4d& x) {
+    auto s = settings;
+    s.error_penalty_width << width, width, 0.0, 0.0;
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> controller(model.net, s);
+    const std::vector<double> gains(static_cast<std::size_t>(controller.parameter_count()), 0.5);
+    return controller.cost(x, Eigen::Vector4d::Zero(), gains.data());
+  };
+  const Eigen::Vector4d near(1e-4, -1e-4, 0.0, 0.0), far(-2.0, 1.5, 0.0, 0.0);
+  const double quadratic_near = cost_with(0.0, near);
+  // 1 - p(e)/e^2 <= (e/d)^2 / 4: below 2.5e-13 for the rollout's |e| < 1 at d = 1e6, near rounding.
+  EXPECT_NEAR(cost_with(1e6, near), quadratic_near, 1e-12 * quadratic_near);
+  const double quadratic_far = cost_with(0.0, far), wide = cost_with(0.2, far), narrow = cost_with(0.1, far);
+  std::printf("cost from [-2, 1.5]: quadratic %.6g, width 0.2 %.6g, width 0.1 %.6g\n", quadratic_far, wide, narrow);
+  EXPECT_LT(wide, quadratic_far);
+  EXPECT_LT(narrow, 0.8 * wide);
+  EXPECT_GT(narrow, 2.0 / (2.0 + 3.1416 / 0.1) * quadratic_far);
+  auto bad = settings;
+  bad.error_penalty_width(0) = -1.0;
+  EXPECT_THROW((pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20>(model.net, bad)), std::invalid_argument);
 }
 
 // The PID block's setpoint weights (b on the proportional term, c on the error-difference

@@ -29,7 +29,9 @@
 //          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
 // with du_j = u_j - u_{j-1} (u_{-1} the input applied in the last interval) and
 // Theta(F) = ||F - F_c||^2 - (1/rho) log g(F) when a constraint is active (F_c: the centre of
-// GainRegularization). S = 0, w = 0 and F_c = 0 give the paper's (P6).
+// GainRegularization). S = 0, w = 0 and F_c = 0 give the paper's (P6). With an error penalty
+// width d (per coordinate), e'Q e stands for sum_i q_i p_i(e_i), p(e) = 2 d^2 (sqrt(1 + (e/d)^2)
+// - 1), and Q e below for Q psi(e), psi(e) = p'(e)/2 = e / sqrt(1 + (e/d)^2).
 //
 // Adjoint: with (gx, gi, gd) = dC/d(x_{j+1}, e_int_{j+1}, e_deri_{j+1}), the adjoint of the
 // model output phi(dT) is gy = gx - (1 - a) D_{j+1} gd/dT - w_end D_end,j gi, and
@@ -113,7 +115,9 @@ class HorizonProblem {
     model_ = &model;
     n_ = Sizes::states(model);
     m_ = Sizes::inputs(model);
-    for (State* x : {&q_, &q_terminal_, &bias_, &p_setpoint_off_, &d_setpoint_off_, &deadband_}) x->setZero(n());
+    for (State* x : {&q_, &q_terminal_, &penalty_width_, &bias_, &p_setpoint_off_, &d_setpoint_off_, &deadband_}) {
+      x->setZero(n());
+    }
     for (InputVector* x : {&r_, &rate_weight_, &u_previous_, &feedforward_, &input_lower_, &input_upper_}) x->setZero(m());
     saturation_scale_.setOnes(m());
     rate_limit_.setConstant(m(), std::numeric_limits<Scalar>::infinity());
@@ -147,6 +151,8 @@ class HorizonProblem {
     q_ = settings.state_weight;
     q_terminal_ = schedule_ == GainSchedule::kOneStepAhead ? State(settings.dt * settings.state_weight)
                                                             : settings.terminal_weight;
+    penalty_width_ = settings.error_penalty_width;
+    penalty_any_ = (penalty_width_.array() > Scalar(0)).any();
     r_ = settings.input_weight;
     mu_ = settings.regularization_weight;
     rate_weight_ = settings.input_rate_weight;
@@ -388,7 +394,7 @@ class HorizonProblem {
       }
       if (setpoint_weighted_) ed_[s + 1] -= d_setpoint_off_.cwiseProduct(reference_.col(j + 1) - reference_.col(j)) / dt_;
       if (filter_ != Scalar(0)) ed_[s + 1] = filter_ * ed_[s] + (Scalar(1) - filter_) * ed_[s + 1];
-      cost += half * dt_ * (e_[s].dot(q_.cwiseProduct(e_[s])) + u_[s].dot(r_.cwiseProduct(u_[s])));
+      cost += half * dt_ * (error_cost(q_, e_[s]) + u_[s].dot(r_.cwiseProduct(u_[s])));
       if (rate_active_) {
         const InputVector du = u_[s] - (j == 0 ? u_previous_ : u_[s - 1]);
         cost += half * dt_ * du.dot(rate_weight_.cwiseProduct(du));
@@ -399,7 +405,7 @@ class HorizonProblem {
       }
     }
     const std::size_t t_end = static_cast<std::size_t>(horizon_);
-    cost += half * e_[t_end].dot(q_terminal_.cwiseProduct(e_[t_end]));
+    cost += half * error_cost(q_terminal_, e_[t_end]);
     for (int k = 1; smoothness_ != Scalar(0) && k < gain_vectors(); ++k) {
       for (int a = 0; a < gains_; ++a) {
         const Scalar d = values[k * gains_ + a] - values[(k - 1) * gains_ + a];
@@ -419,12 +425,38 @@ class HorizonProblem {
   }
 
  private:
+  // sum_i w_i p_i(e_i): p_i(e) = e^2, or with a penalty width d_i > 0 the pseudo-Huber
+  // 2 d^2 (sqrt(1 + (e/d)^2) - 1), written as e^2 2 / (1 + sqrt(1 + (e/d)^2)) so that it does not
+  // cancel for |e| << d.
+  Scalar error_cost(const State& weight, const State& e) const noexcept {
+    if (!penalty_any_) return e.dot(weight.cwiseProduct(e));
+    Scalar cost = Scalar(0);
+    for (int i = 0; i < n(); ++i) {
+      const Scalar square = e(i) * e(i);
+      const Scalar d = penalty_width_(i);
+      cost += weight(i) * (d > Scalar(0) ? Scalar(2) * square / (Scalar(1) + std::sqrt(Scalar(1) + square / (d * d)))
+                                         : square);
+    }
+    return cost;
+  }
+  // Half the derivative of error_cost with respect to e: w_i e_i / sqrt(1 + (e_i/d_i)^2) (w_i e_i
+  // without a width).
+  State error_cost_half_gradient(const State& weight, const State& e) const noexcept {
+    State gradient = weight.cwiseProduct(e);
+    if (!penalty_any_) return gradient;
+    for (int i = 0; i < n(); ++i) {
+      const Scalar d = penalty_width_(i);
+      if (d > Scalar(0)) gradient(i) /= std::sqrt(Scalar(1) + e(i) * e(i) / (d * d));
+    }
+    return gradient;
+  }
+
   void adjoint(const Scalar* values, Scalar inverse_rho, Scalar* gradient) noexcept {
     const int count = parameters();
     for (int a = 0; a < count; ++a) gradient[a] = Scalar(0);
     const bool simpson = quadrature_ == Quadrature::kSimpson;
     const std::size_t t_end = static_cast<std::size_t>(horizon_);
-    State gx = -q_terminal_.cwiseProduct(e_[t_end]);
+    State gx = -error_cost_half_gradient(q_terminal_, e_[t_end]);
     State gi = State::Zero(n());
     State gd = State::Zero(n());
     const Scalar inv_dt = Scalar(1) / dt_;
@@ -449,7 +481,7 @@ class HorizonProblem {
       }
       State gij = gi;
       State gdj = filter_ * gd;
-      gxj -= dt_ * q_.cwiseProduct(e_[s]);
+      gxj -= dt_ * error_cost_half_gradient(q_, e_[s]);
       gu += dt_ * r_.cwiseProduct(u_[s]);
       if (rate_active_) {
         gu += dt_ * rate_weight_.cwiseProduct(u_[s] - (j == 0 ? u_previous_ : u_[s - 1]));
@@ -560,6 +592,8 @@ class HorizonProblem {
   Scalar dt_ = Scalar(0.2);
   State q_;
   State q_terminal_;
+  State penalty_width_;  // error_penalty_width; 0: quadratic
+  bool penalty_any_ = false;
   InputVector r_;
   Scalar mu_ = Scalar(1);
   InputVector rate_weight_;
