@@ -420,12 +420,9 @@ class AdaptivePid {
       return "anti_windup_strategy kBackCalculation needs kPerCoordinate gains (with kFullMatrix the input "
              "correction has no unique error-integral preimage)";
     }
-    if (!(s.error_deadband.array() >= Scalar(0)).all() || !s.error_deadband.allFinite()) {
-      return "error_deadband must be finite and non-negative";
-    }
-    if (!(s.error_penalty_width.array() >= Scalar(0)).all() || !s.error_penalty_width.allFinite()) {
-      return "error_penalty_width must be finite and non-negative";
-    }
+    const auto finite_non_negative = [](const auto& v) { return (v.array() >= Scalar(0)).all() && v.allFinite(); };
+    if (!finite_non_negative(s.error_deadband)) return "error_deadband must be finite and non-negative";
+    if (!finite_non_negative(s.error_penalty_width)) return "error_penalty_width must be finite and non-negative";
     if (!(s.input_rate_limit.array() > Scalar(0)).all()) return "input_rate_limit must be positive (+inf: off)";
     if (!((s.estimator.state_gain.array() >= Scalar(0)).all() && (s.estimator.state_gain.array() <= Scalar(1)).all() &&
           (s.estimator.disturbance_gain.array() >= Scalar(0)).all() &&

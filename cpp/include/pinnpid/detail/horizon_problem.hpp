@@ -425,29 +425,24 @@ class HorizonProblem {
   }
 
  private:
-  // sum_i w_i p_i(e_i): p_i(e) = e^2, or with a penalty width d_i > 0 the pseudo-Huber
-  // 2 d^2 (sqrt(1 + (e/d)^2) - 1), written as e^2 2 / (1 + sqrt(1 + (e/d)^2)) so that it does not
-  // cancel for |e| << d.
+  // r_i = sqrt(1 + (e_i/d_i)^2) of the pseudo-Huber penalty, 1 without a width (quadratic).
+  Scalar penalty_root(int i, Scalar e) const noexcept {
+    const Scalar d = penalty_width_(i);
+    return d > Scalar(0) ? std::sqrt(Scalar(1) + e * e / (d * d)) : Scalar(1);
+  }
+  // sum_i w_i p_i(e_i), p(e) = 2 d^2 (r - 1) written as e^2 2 / (1 + r) so that it does not
+  // cancel for |e| << d (e^2 without a width).
   Scalar error_cost(const State& weight, const State& e) const noexcept {
     if (!penalty_any_) return e.dot(weight.cwiseProduct(e));
     Scalar cost = Scalar(0);
-    for (int i = 0; i < n(); ++i) {
-      const Scalar square = e(i) * e(i);
-      const Scalar d = penalty_width_(i);
-      cost += weight(i) * (d > Scalar(0) ? Scalar(2) * square / (Scalar(1) + std::sqrt(Scalar(1) + square / (d * d)))
-                                         : square);
-    }
+    for (int i = 0; i < n(); ++i) cost += weight(i) * Scalar(2) * e(i) * e(i) / (Scalar(1) + penalty_root(i, e(i)));
     return cost;
   }
-  // Half the derivative of error_cost with respect to e: w_i e_i / sqrt(1 + (e_i/d_i)^2) (w_i e_i
-  // without a width).
+  // Half the derivative of error_cost with respect to e: w_i e_i / r_i.
   State error_cost_half_gradient(const State& weight, const State& e) const noexcept {
     State gradient = weight.cwiseProduct(e);
     if (!penalty_any_) return gradient;
-    for (int i = 0; i < n(); ++i) {
-      const Scalar d = penalty_width_(i);
-      if (d > Scalar(0)) gradient(i) /= std::sqrt(Scalar(1) + e(i) * e(i) / (d * d));
-    }
+    for (int i = 0; i < n(); ++i) gradient(i) /= penalty_root(i, e(i));
     return gradient;
   }
 
