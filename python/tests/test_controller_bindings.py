@@ -129,8 +129,11 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
     # to the estimate, 0.2 of it to the disturbance of z, none to that of the velocity.
     assert second["disturbance"][0] != 0.0 and second["disturbance"][1] == 0.0
     assert 0.1 < second["predicted_states"][0][0] < 0.2
-    with pytest.raises(ValueError, match="estimator's state_gain, disturbance_gain and model_bias_gain must lie in"):
+    with pytest.raises(ValueError, match="estimator's state_gain, disturbance_gain, model_bias_gain and "
+                                         "model_bias_fast_gain must lie in"):
         pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_state_gain": [2.0, 0.5]})
+    with pytest.raises(ValueError, match="model_bias_jump must be positive"):
+        pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_model_bias_jump": 0.0})
     raw = pinnpid.run_scenario("msd-servo", controller="adaptive", preset="paper", deterministic=True,
                                max_iterations=5)
     estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", preset="paper", deterministic=True,
@@ -143,6 +146,12 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
                                         estimator=(0.05, 0.0, 0.05), bias_from_measurements=True)
     assert not np.array_equal(innovation["input"], measurements["input"])
     assert measurements["metrics"]["settings"]["estimator"].endswith(",measurements")
+    # The bias's change detector (a fourth gain) and its band.
+    detector = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                                    estimator=(0.05, 0.0, 0.05, 0.5), bias_from_measurements=True, bias_jump=6.0)
+    assert detector["metrics"]["settings"]["estimator"] == "0.050000,0.000000,0.050000,0.500000 jump 6.000000,measurements"
+    with pytest.raises(ValueError, match="bias_jump must be positive"):
+        pinnpid.run_scenario("msd-servo", controller="adaptive", bias_jump=0.0)
 
 
 def test_the_model_bias_is_learnt_from_the_innovation() -> None:

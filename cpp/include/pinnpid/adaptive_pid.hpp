@@ -40,6 +40,7 @@
 #include "pinnpid/detail/duration_history.hpp"
 #include "pinnpid/detail/horizon_problem.hpp"
 #include "pinnpid/detail/input_saturation.hpp"
+#include "pinnpid/detail/model_bias_tracker.hpp"
 #include "pinnpid/gain_constraint.hpp"
 #include "pinnpid/mlp_common.hpp"  // PINNPID_HAS_SETUP_API
 #include "pinnpid/step_status.hpp"
@@ -161,6 +162,7 @@ class AdaptivePid {
     prediction_.setZero(n);
     measured_prediction_.setZero(n);
     problem_.model_bias().setZero(n);
+    bias_tracker_.reset(n);
     manual_input_.setZero(input_size());
     input_previous_ = settings_.input_box.clamp(settings_.initial_input);
     output_previous_ = input_previous_;
@@ -428,8 +430,14 @@ class AdaptivePid {
           (s.estimator.disturbance_gain.array() >= Scalar(0)).all() &&
           (s.estimator.disturbance_gain.array() <= Scalar(1)).all() &&
           (s.estimator.model_bias_gain.array() >= Scalar(0)).all() &&
-          (s.estimator.model_bias_gain.array() <= Scalar(1)).all())) {
-      return "the estimator's state_gain, disturbance_gain and model_bias_gain must lie in [0, 1]";
+          (s.estimator.model_bias_gain.array() <= Scalar(1)).all() &&
+          (s.estimator.model_bias_fast_gain.array() >= Scalar(0)).all() &&
+          (s.estimator.model_bias_fast_gain.array() <= Scalar(1)).all())) {
+      return "the estimator's state_gain, disturbance_gain, model_bias_gain and model_bias_fast_gain must lie in "
+             "[0, 1]";
+    }
+    if (!(s.estimator.model_bias_jump > Scalar(0) && std::isfinite(static_cast<double>(s.estimator.model_bias_jump)))) {
+      return "the estimator's model_bias_jump must be positive and finite";
     }
     if (Constraint::kActive) {
       if (!(s.barrier.rho_start > 0.0 && s.barrier.rho_end > 0.0) || s.barrier.iterations < 0) {
@@ -444,7 +452,8 @@ class AdaptivePid {
   static bool sized(const Settings& s, int n, int m) noexcept {
     for (const auto* x : {&s.state_weight, &s.terminal_weight, &s.reference_init, &s.setpoint_weight,
                           &s.derivative_setpoint_weight, &s.error_deadband, &s.error_penalty_width, &s.state_domain.lower, &s.state_domain.upper,
-                          &s.estimator.state_gain, &s.estimator.disturbance_gain, &s.estimator.model_bias_gain}) {
+                          &s.estimator.state_gain, &s.estimator.disturbance_gain, &s.estimator.model_bias_gain,
+                          &s.estimator.model_bias_fast_gain}) {
       if (x->size() != n) return false;
     }
     for (const auto* u : {&s.input_weight, &s.input_rate_weight, &s.input_rate_limit, &s.input_box.lower,
@@ -596,10 +605,13 @@ class AdaptivePid {
         z.template segment<kStateSize>(1, state_size()) = measured_previous_ - disturbance_;
         z.template segment<kInputSize>(1 + state_size(), input_size()) = input_previous_;
         model_->forward(z, measured_prediction_, workspace_);
-        const State error = measured - disturbance_ - measured_prediction_ - problem_.model_bias();
-        problem_.model_bias() += e.model_bias_gain.cwiseProduct(error);
+        const State sample = measured - disturbance_ - measured_prediction_;
+        bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
+                             e.model_bias_jump);
       } else {
-        problem_.model_bias() += e.model_bias_gain.cwiseProduct(innovation);
+        const State sample = problem_.model_bias() + innovation;
+        bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
+                             e.model_bias_jump);
       }
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
     } else {
@@ -610,6 +622,7 @@ class AdaptivePid {
       state = measured;
       disturbance_.setZero(state_size());
       problem_.model_bias().setZero(state_size());
+      bias_tracker_.reset(state_size());
     }
     auto& columns = problem_.reference();
     for (int j = 0; j <= problem_.horizon(); ++j) columns.col(j) -= disturbance_;
@@ -917,6 +930,7 @@ class AdaptivePid {
   // The last measurement and the model's prediction from it (model_bias_from_measurements).
   State measured_previous_;
   typename Model::Output measured_prediction_;
+  detail::ModelBiasTracker<State> bias_tracker_;  // w's update (and its change detector)
   InputVector input_previous_;
   InputVector output_previous_;
   GainVector last_good_gains_;

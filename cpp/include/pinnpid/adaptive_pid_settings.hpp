@@ -154,6 +154,14 @@ struct BarrierSettings {
 // with an oscillation of w; the measurement-to-measurement error is the one-interval model
 // error plus the difference of two noise samples, which model_bias_gain averages, so the bias
 // learns at the rate its gain says while state_gain filters what the PID law sees.
+//
+// model_bias_fast_gain > 0 (per coordinate; 0: off) adds a change detector: a second average of
+// the same error at this gain runs beside w, and when the two differ by more than
+// model_bias_jump times the running RMS of their difference, w takes the fast average's value
+// (detail/model_bias_tracker.hpp). So a small model_bias_gain averages the noise out of w at
+// rest, and a load or an inflow that appears during operation is followed at the fast gain
+// (measured on two-tank-disturbance: docs/results.md; not in the default preset, since it also
+// follows a persistent error that moves with the operating point).
 template <typename Scalar, int N, int MaxN = N>
 struct StateEstimatorSettings {
   using StateVector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
@@ -169,6 +177,8 @@ struct StateEstimatorSettings {
   StateVector disturbance_gain = StateVector::Zero(state_size_);
   StateVector model_bias_gain = StateVector::Zero(state_size_);
   bool model_bias_from_measurements = false;
+  StateVector model_bias_fast_gain = StateVector::Zero(state_size_);
+  Scalar model_bias_jump = Scalar(4);
 };
 
 // N states and M inputs; N = M = Eigen::Dynamic with capacities MaxN, MaxM for a runtime-sized

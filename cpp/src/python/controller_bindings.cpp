@@ -247,6 +247,8 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_disturbance_gain") s.estimator.disturbance_gain = vector_from(v, n_, key);
     else if (key == "estimator_model_bias_gain") s.estimator.model_bias_gain = vector_from(v, n_, key);
     else if (key == "estimator_model_bias_from_measurements") s.estimator.model_bias_from_measurements = py::cast<bool>(v);
+    else if (key == "estimator_model_bias_fast_gain") s.estimator.model_bias_fast_gain = vector_from(v, n_, key);
+    else if (key == "estimator_model_bias_jump") s.estimator.model_bias_jump = real();
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_filter_time") s.derivative_filter_time = real();
@@ -358,14 +360,20 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.barrier_rho_start = rho.first;
       options.barrier_rho_end = rho.second;
     } else if (key == "estimator") {
-      // (L, LD) or (L, LD, LW), as pinnpid-sim --estimator.
+      // (L, LD), (L, LD, LW) or (L, LD, LW, LF), as pinnpid-sim --estimator.
       const auto gains = py::cast<std::vector<double>>(value);
-      if (gains.size() != 2 && gains.size() != 3) throw py::value_error("run_scenario: estimator needs (L, LD) or (L, LD, LW)");
+      if (gains.size() < 2 || gains.size() > 4) {
+        throw py::value_error("run_scenario: estimator needs (L, LD), (L, LD, LW) or (L, LD, LW, LF)");
+      }
       options.estimator_state_gain = gains[0];
       options.estimator_disturbance_gain = gains[1];
-      options.estimator_model_bias_gain = gains.size() == 3 ? gains[2] : 0.0;
+      options.estimator_model_bias_gain = gains.size() >= 3 ? gains[2] : 0.0;
+      options.estimator_model_bias_fast_gain = gains.size() == 4 ? gains[3] : 0.0;
     } else if (key == "bias_from_measurements") {
       options.estimator_bias_from_measurements = py::cast<bool>(value);
+    } else if (key == "bias_jump") {
+      options.estimator_model_bias_jump = py::cast<double>(value);
+      if (!(options.estimator_model_bias_jump > 0.0)) throw py::value_error("run_scenario: bias_jump must be positive");
     } else throw py::value_error("run_scenario: unknown option '" + key + "'");
   }
   const Scenario& scenario = find_scenario(name);

@@ -166,6 +166,9 @@ class AdaptiveLoop : public LoopController {
       s.estimator.disturbance_gain.setZero();
       for (int i : sc.controlled) s.estimator.disturbance_gain(i) = options.estimator_disturbance_gain;
       s.estimator.model_bias_gain.setConstant(options.estimator_model_bias_gain);
+      s.estimator.model_bias_fast_gain.setZero();
+      for (int i : sc.controlled) s.estimator.model_bias_fast_gain(i) = options.estimator_model_bias_fast_gain;
+      if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
     }
     model_->check_fits(s);
@@ -723,6 +726,12 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                        ? std::to_string(options.estimator_state_gain) + "," +
                                              std::to_string(options.estimator_disturbance_gain) + "," +
                                              std::to_string(options.estimator_model_bias_gain) +
+                                             (options.estimator_model_bias_fast_gain > 0.0
+                                                  ? "," + std::to_string(options.estimator_model_bias_fast_gain) +
+                                                        (options.estimator_model_bias_jump > 0.0
+                                                             ? " jump " + std::to_string(options.estimator_model_bias_jump)
+                                                             : "")
+                                                  : "") +
                                              (options.estimator_bias_from_measurements ? ",measurements" : "")
                                        : "off"}};
 

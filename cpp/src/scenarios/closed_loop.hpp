@@ -110,6 +110,10 @@ struct RunOptions {
   double estimator_state_gain = -1.0;
   double estimator_disturbance_gain = 0.0;
   double estimator_model_bias_gain = 0.0;
+  // The bias's change detector on the controlled coordinates (StateEstimatorSettings::
+  // model_bias_fast_gain; 0: off).
+  double estimator_model_bias_fast_gain = 0.0;
+  double estimator_model_bias_jump = 0.0;  // its band in RMS units; 0: the settings' default
   // The bias learns from consecutive measurements (StateEstimatorSettings::
   // model_bias_from_measurements) instead of the filtered innovation.
   bool estimator_bias_from_measurements = false;

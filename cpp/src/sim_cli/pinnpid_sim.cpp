@@ -9,7 +9,7 @@
 //               [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--preview]
 //               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--error-penalty-width D]
-//               [--estimator L,LD[,LW]] [--bias-from-measurements] [--fault KIND@START+STEPS ...]
+//               [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--fault KIND@START+STEPS ...]
 //               [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
 //
@@ -30,11 +30,13 @@
 // --preview shows the controllers the future reference over their horizon; by default they
 // see only the current reference (held over the horizon), as a PID in a plant would.
 //
-// --estimator L,LD[,LW] makes the adaptive controller act on the estimate of a constant-gain
+// --estimator L,LD[,LW[,LF]] makes the adaptive controller act on the estimate of a constant-gain
 // observer on its model (state gain L on every coordinate, output-disturbance gain LD on the
-// controlled ones, model-bias gain LW on every coordinate; AdaptivePidSettings::estimator)
+// controlled ones, model-bias gain LW on every coordinate, and with LF > 0 the bias's change
+// detector at the fast gain LF; AdaptivePidSettings::estimator)
 // instead of the raw measurement; --bias-from-measurements makes the bias learn from
-// consecutive measurements (StateEstimatorSettings::model_bias_from_measurements).
+// consecutive measurements (StateEstimatorSettings::model_bias_from_measurements); --bias-jump J
+// sets the change detector's band, J times the RMS (model_bias_jump, default 4).
 //
 // --realtime runs the loop as a real-time thread (pinnpid/realtime.hpp: SCHED_FIFO at --priority P,
 // default 80; pinned to --cpu N, default the last online CPU; memory locked; stack pre-faulted)
@@ -70,7 +72,7 @@ void usage(std::ostream& out) {
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D]\n         [--preview] [--estimator L,LD[,LW]] [--bias-from-measurements]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -140,14 +142,19 @@ int main(int argc, char** argv) {
       else if (flag == "--plant-change") options.plant_changes.push_back(parse_plant_change(value()));
       else if (flag == "--estimator") {
         const Eigen::VectorXd gains = parse_vector(flag, value());
-        if ((gains.size() != 2 && gains.size() != 3) || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {
-          throw std::invalid_argument("--estimator needs L,LD or L,LD,LW, each in [0, 1]");
+        if (gains.size() < 2 || gains.size() > 4 || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {
+          throw std::invalid_argument("--estimator needs L,LD, L,LD,LW or L,LD,LW,LF, each in [0, 1]");
         }
         options.estimator_state_gain = gains(0);
         options.estimator_disturbance_gain = gains(1);
-        options.estimator_model_bias_gain = gains.size() == 3 ? gains(2) : 0.0;
+        options.estimator_model_bias_gain = gains.size() >= 3 ? gains(2) : 0.0;
+        options.estimator_model_bias_fast_gain = gains.size() == 4 ? gains(3) : 0.0;
       }
       else if (flag == "--bias-from-measurements") options.estimator_bias_from_measurements = true;
+      else if (flag == "--bias-jump") {
+        options.estimator_model_bias_jump = parse_double(flag, value());
+        if (!(options.estimator_model_bias_jump > 0.0)) throw std::invalid_argument("--bias-jump must be positive");
+      }
       else if (flag == "--gain-schedule") options.gain_schedule = value();
       else if (flag == "--derivative") options.derivative = value();
       else if (flag == "--quadrature") options.quadrature = value();

@@ -24,11 +24,11 @@ struct LoopTrace {
   std::vector<double> input;
 };
 
-// Closes the loop on the model (plus `plant_bias` per interval) towards z_ref = 0.3 for `steps`
-// steps; the measurement is the true state plus `offset` plus Gaussian noise of `sigma` on z
-// (fixed seed).
+// Closes the loop on the model (plus `plant_bias` per interval from step `bias_from` on) towards
+// z_ref = 0.3 for `steps` steps; the measurement is the true state plus `offset` plus Gaussian
+// noise of `sigma` on z (fixed seed).
 LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Settings& settings, int steps,
-                   const State& offset, double sigma, const State& plant_bias = State::Zero()) {
+                   const State& offset, double sigma, const State& plant_bias = State::Zero(), int bias_from = 0) {
   auto controller = std::make_unique<Controller>(model.net, settings);
   Net::Workspace workspace;
   std::mt19937_64 rng(7);
@@ -51,7 +51,8 @@ LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Setti
     z << settings.dt, x, r.input;
     Net::Output next;
     model.net.forward(z, next, workspace);
-    x = next + plant_bias;
+    x = next;
+    if (k >= bias_from) x += plant_bias;
   }
   return trace;
 }
@@ -183,6 +184,46 @@ TEST(StateEstimator, ModelBiasFromMeasurementsLearnsTheModelErrorUnderNoise) {
   for (std::size_t k = 0; k < b.input.size(); ++k) ASSERT_TRUE(b.model_bias[k].allFinite()) << "step " << k;
 }
 
+// The bias's change detector (model_bias_fast_gain): a push that appears at step 150 is
+// followed at the fast gain, while at rest the bias averages the noise as the slow gain alone
+// does. Noise sigma 1e-3 on z; push (8e-3, 2e-2) per interval. The slow gain 0.05 alone has
+// learnt 1 - 0.95^10 = 40 % of it 10 steps later, the fast average (0.3) 97 %. The error sample's
+// noise is the difference of two noise samples, so an average at gain g of it has an RMS of
+// about g sigma sqrt(2 / (2 - g)): 5e-5 at 0.05, 3.6e-4 at 0.3, so the push on z is about 5
+// times the jump band, 4 x 3.6e-4 (measured: 82 % and 96 % of the push learnt after 10 steps;
+// at rest no jump, the same RMS with and without the detector).
+TEST(StateEstimator, ModelBiasChangeDetectorFollowsAStepAndAveragesAtRest) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto slow = estimator_settings(model, 0.05, 0.0);
+  slow.estimator.model_bias_gain.setConstant(0.05);
+  slow.estimator.model_bias_from_measurements = true;
+  auto tracked = slow;
+  tracked.estimator.model_bias_fast_gain.setConstant(0.3);
+  const State push(8e-3, 2e-2);
+  const int from = 150;
+  const LoopTrace a = run_loop(model, slow, 300, State::Zero(), 1e-3, push, from);
+  const LoopTrace b = run_loop(model, tracked, 300, State::Zero(), 1e-3, push, from);
+  std::vector<double> rest_a, rest_b;
+  for (std::size_t k = 60; k < static_cast<std::size_t>(from); ++k) {
+    rest_a.push_back(a.model_bias[k](0));
+    rest_b.push_back(b.model_bias[k](0));
+  }
+  State mean_b = State::Zero();
+  for (std::size_t k = 200; k < 300; ++k) mean_b += b.model_bias[k] / 100.0;
+  const std::size_t after = from + 10;
+  std::printf("bias 10 steps after the push: slow (%.4g, %.4g), with the detector (%.4g, %.4g), push (%.4g, %.4g); "
+              "RMS of z's bias at rest (steps 60-149): %.3g slow, %.3g with the detector; mean 200-299 (%.4g, %.4g)\n",
+              a.model_bias[after](0), a.model_bias[after](1), b.model_bias[after](0), b.model_bias[after](1), push(0),
+              push(1), rms(rest_a, 0), rms(rest_b, 0), mean_b(0), mean_b(1));
+  EXPECT_LT(a.model_bias[after](0), 0.6 * push(0));
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_GT(b.model_bias[after](i), 0.75 * push(i)) << "coordinate " << i;
+    EXPECT_LT(std::fabs(mean_b(i) - push(i)), 0.25 * push(i)) << "coordinate " << i;
+  }
+  EXPECT_LT(rms(rest_b, 0), 1.5 * rms(rest_a, 0));
+  for (std::size_t k = 0; k < b.input.size(); ++k) ASSERT_TRUE(b.model_bias[k].allFinite()) << "step " << k;
+}
+
 // Sensor noise is averaged through the model: the estimate is closer to the truth than the
 // measurement, and the applied input varies less than on the raw measurement.
 TEST(StateEstimator, AveragesSensorNoiseThroughTheModel) {
@@ -222,6 +263,17 @@ TEST(StateEstimator, GainsOutsideTheUnitIntervalAreRejected) {
   s.estimator.disturbance_gain << 0.1, 0.0;
   s.estimator.model_bias_gain << 0.0, 1.5;
   EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
+  s.estimator.model_bias_gain << 0.0, 0.5;
+  s.estimator.model_bias_fast_gain << 0.0, 1.5;
+  EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
+  s.estimator.model_bias_fast_gain << 0.0, 0.5;
+  s.estimator.model_bias_jump = 0.0;
+  try {
+    Controller controller(model.net, s);
+    FAIL() << "accepted a model_bias_jump of 0";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("model_bias_jump"), std::string::npos) << e.what();
+  }
 }
 
 // A dropout (non-finite measurement) restarts the observer from the next measurement, less

@@ -68,3 +68,7 @@ add_test(NAME PinnpidSim.RejectsGainsOfTheWrongLength
          COMMAND pinnpid-sim --scenario msd-servo --controller fixed --gains 1,2)
 set_tests_properties(PinnpidSim.RejectsGainsOfTheWrongLength PROPERTIES
   PASS_REGULAR_EXPRESSION "--gains needs 3 values \\(2 given\\)")
+add_test(NAME PinnpidSim.RejectsAnEstimatorOfFiveGains
+         COMMAND pinnpid-sim --scenario msd-servo --controller adaptive --estimator 0.1,0,0.1,0.5,0.5)
+set_tests_properties(PinnpidSim.RejectsAnEstimatorOfFiveGains PROPERTIES
+  PASS_REGULAR_EXPRESSION "--estimator needs L,LD, L,LD,LW or L,LD,LW,LF, each in \\[0, 1\\]")
