@@ -312,9 +312,12 @@ def closed_loop(case: Mismatch, controller: str, **options) -> dict:
     return result
 
 
-def cached(path: Path, compute) -> dict:
+def cached(path: Path, compute, valid=lambda value: True) -> dict:
+    """The JSON at `path`, or `compute()` written there where it is missing or not `valid`."""
     if path.exists():
-        return json.loads(path.read_text())
+        value = json.loads(path.read_text())
+        if valid(value):
+            return value
     value = compute()
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(value, indent=1))
@@ -343,20 +346,30 @@ def recovery(changed: dict, unchanged: dict, controlled: list[int], start: float
     return recovered, float(np.max(excess[window] / band))
 
 
+def online_rows(case: Mismatch) -> list[tuple[str, str, dict]]:
+    """The controllers of the online mismatch: (label, controller, run_scenario options)."""
+    info = pinnpid.scenario_info(case.scenario)
+    rows = [("fixed PID", "fixed", {}), ("tuned PID", "tuned", {}),
+            ("adaptive, paper", "adaptive", {"preset": "paper"}),
+            ("adaptive, offset-free", "adaptive", {"preset": "offset-free"}),
+            # The estimator's model bias alone (state gain 1: the measurement; bias gain 0.3):
+            # learns a persistent model error such as the change (docs/results.md, the two tanks).
+            ("adaptive, paper + model bias", "adaptive", {"preset": "paper", "estimator": (1.0, 0.0, 0.3)})]
+    if info["noise"] > 0:
+        # The offset-free preset's noisy-sensor estimator with the bias's change detector
+        # (fast gain 0.5; docs/results.md, "The model bias's change detector").
+        rows.append(("adaptive, offset-free + bias change detector", "adaptive",
+                     {"estimator": (0.05, 0.0, 0.05, 0.5), "bias_from_measurements": True}))
+    return rows
+
+
 def online_mismatch(case: Mismatch) -> dict:
     info = pinnpid.scenario_info(case.scenario)
     controlled = list(info["controlled"])
     start = case.online_time if case.online_time >= 0 else 0.5 * info["duration"]
     change = [(start, scaled(case.plant, case.online_scale))]
     out = {"change": case.online_description, "time": start}
-    for label, controller, options in (("fixed PID", "fixed", {}), ("tuned PID", "tuned", {}),
-                                       ("adaptive, paper", "adaptive", {"preset": "paper"}),
-                                       ("adaptive, offset-free", "adaptive", {"preset": "offset-free"}),
-                                       # The estimator's model bias alone (state gain 1: the
-                                       # measurement; bias gain 0.3): learns a persistent
-                                       # model error such as the change (docs/results.md, the two tanks).
-                                       ("adaptive, paper + model bias", "adaptive",
-                                        {"preset": "paper", "estimator": (1.0, 0.0, 0.3)})):
+    for label, controller, options in online_rows(case):
         unchanged = closed_loop(case, controller, **options)
         changed = closed_loop(case, controller, plant_changes=change, **options)
         reference = unchanged["reference"][:, controlled]
@@ -391,7 +404,9 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
     summary: dict = {"plant": case.plant, "scenario": case.scenario, "mismatch": case.description,
                      "real_parameters": case.real_parameters(), "nominal_preset": case.nominal_preset,
                      "nominal_parameters": case.nominal, "noise": NOISE, "sizes": sizes, "budget": dataclasses.asdict(budget)}
-    summary["online"] = cached(out / "online.json", lambda: online_mismatch(case))
+    # Recomputed where a cached file lacks a row (one added since it was written).
+    summary["online"] = cached(out / "online.json", lambda: online_mismatch(case),
+                               valid=lambda online: all(label in online for label, _, _ in online_rows(case)))
     if online_only:
         return summary
 

@@ -122,3 +122,26 @@ def test_the_noisy_self_loop_score_is_the_model_error_without_noise_and_the_nois
     noisy = mismatch.log_real_plant(own, 120, seed=4, noise=mismatch.NOISE)
     noisy = dict(noisy, measured_starts=noisy["rows"]["x0"][::per], measured_ends=noisy["rows"]["x"][per - 1::per])
     assert mismatch.noisy_self_loop_error(model, noisy, DT, HALF) > 2 * score   # the noise floor
+
+
+def test_a_cached_piece_is_recomputed_where_it_is_not_valid(tmp_path) -> None:
+    path = tmp_path / "online.json"
+    calls = []
+
+    def compute() -> dict:
+        calls.append(1)
+        return {"fixed PID": 1.0, "new row": 2.0}
+
+    assert mismatch.cached(path, compute) == {"fixed PID": 1.0, "new row": 2.0}
+    assert mismatch.cached(path, compute) == {"fixed PID": 1.0, "new row": 2.0} and len(calls) == 1
+    path.write_text('{"fixed PID": 1.0}')   # written before "new row" was added
+    assert mismatch.cached(path, compute, valid=lambda v: "new row" in v)["new row"] == 2.0
+    assert len(calls) == 2
+
+
+def test_the_online_mismatch_adds_the_change_detector_on_noisy_plants_only() -> None:
+    labels = {name: [label for label, _, _ in mismatch.online_rows(case)] for name, case in mismatch.MISMATCH.items()
+              if name in pinnpid.BUILTIN_PLANTS}
+    for name, rows in labels.items():
+        noisy = pinnpid.scenario_info(mismatch.MISMATCH[name].scenario)["noise"] > 0
+        assert ("adaptive, offset-free + bias change detector" in rows) == noisy, name

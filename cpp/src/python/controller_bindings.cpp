@@ -507,7 +507,7 @@ void bind_controller(py::module_& mod) {
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), gains, barrier, "
-          "estimator, bias_from_measurements, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
+          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");
   mod.def(
