@@ -152,10 +152,10 @@ TEST(StateEstimator, ModelBiasLearnsAConstantModelErrorAndTheLoopIsOffsetFree) {
 
 // model_bias_from_measurements, under sensor noise with a filtering state gain (0.05): the bias
 // learns the same constant push from consecutive measurements. The mean over the last 150
-// steps is compared (the noise, sigma 1e-3 on z, moves each step's bias by about
-// sqrt(gain / (2 - gain)) sqrt(2) sigma = 3e-4; the mean of 150 correlated steps, whose
-// correlation time is 1 / gain = 20 steps, by about 3e-4 / sqrt(150 / 40) = 1.6e-4, 8 % of
-// the push on z). The innovation of the filtered estimate, at the same gains, is printed beside.
+// steps is compared (the noise, sigma 1e-3 on z, enters each error sample as the difference of
+// two noise samples, so the bias it moves by about gain sigma sqrt(2 / (2 - gain)) = 5e-5, and
+// the mean over 150 steps by less: 25 % of the push on z is a bound with a wide margin). The
+// innovation of the filtered estimate, at the same gains, is printed beside.
 TEST(StateEstimator, ModelBiasFromMeasurementsLearnsTheModelErrorUnderNoise) {
   const auto model = pinnpid_test::load_msd<double>();
   const State push(2e-3, 2e-2);
