@@ -598,6 +598,9 @@ class AdaptivePid {
     if (predicted) {
       const State innovation = measured - prediction_ - disturbance_;
       state = prediction_ + e.state_gain.cwiseProduct(innovation);
+      // The one-interval model error the bias learns: w + innovation (the innovation is taken
+      // against a prediction that includes w), or from the last measurement.
+      State sample = problem_.model_bias() + innovation;
       if (e.model_bias_from_measurements) {
         // The model from the last measurement, not from the estimate (StateEstimatorSettings).
         typename Model::Input z(1 + state_size() + input_size());
@@ -605,14 +608,10 @@ class AdaptivePid {
         z.template segment<kStateSize>(1, state_size()) = measured_previous_ - disturbance_;
         z.template segment<kInputSize>(1 + state_size(), input_size()) = input_previous_;
         model_->forward(z, measured_prediction_, workspace_);
-        const State sample = measured - disturbance_ - measured_prediction_;
-        bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
-                             e.model_bias_jump);
-      } else {
-        const State sample = problem_.model_bias() + innovation;
-        bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
-                             e.model_bias_jump);
+        sample = measured - disturbance_ - measured_prediction_;
       }
+      bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
+                           e.model_bias_jump);
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
     } else {
       state = measured - disturbance_;

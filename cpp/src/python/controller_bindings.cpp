@@ -360,15 +360,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.barrier_rho_start = rho.first;
       options.barrier_rho_end = rho.second;
     } else if (key == "estimator") {
-      // (L, LD), (L, LD, LW) or (L, LD, LW, LF), as pinnpid-sim --estimator.
-      const auto gains = py::cast<std::vector<double>>(value);
-      if (gains.size() < 2 || gains.size() > 4) {
-        throw py::value_error("run_scenario: estimator needs (L, LD), (L, LD, LW) or (L, LD, LW, LF)");
-      }
-      options.estimator_state_gain = gains[0];
-      options.estimator_disturbance_gain = gains[1];
-      options.estimator_model_bias_gain = gains.size() >= 3 ? gains[2] : 0.0;
-      options.estimator_model_bias_fast_gain = gains.size() == 4 ? gains[3] : 0.0;
+      set_estimator_gains(options, py::cast<std::vector<double>>(value), "run_scenario: estimator");
     } else if (key == "bias_from_measurements") {
       options.estimator_bias_from_measurements = py::cast<bool>(value);
     } else if (key == "bias_jump") {

@@ -608,6 +608,18 @@ std::vector<FaultMetrics> compute_fault_metrics(const Scenario& sc, const std::v
   return out;
 }
 
+void set_estimator_gains(RunOptions& options, const std::vector<double>& gains, const std::string& what) {
+  bool in_unit_interval = true;
+  for (double g : gains) in_unit_interval = in_unit_interval && g >= 0.0 && g <= 1.0;
+  if (gains.size() < 2 || gains.size() > 4 || !in_unit_interval) {
+    throw std::invalid_argument(what + " needs L,LD, L,LD,LW or L,LD,LW,LF, each in [0, 1]");
+  }
+  options.estimator_state_gain = gains[0];
+  options.estimator_disturbance_gain = gains[1];
+  options.estimator_model_bias_gain = gains.size() >= 3 ? gains[2] : 0.0;
+  options.estimator_model_bias_fast_gain = gains.size() == 4 ? gains[3] : 0.0;
+}
+
 namespace {
 
 // The preset's settings where the options leave them at their "not given" values; for the

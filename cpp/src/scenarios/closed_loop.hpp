@@ -199,6 +199,11 @@ struct RunResult {
 
 RunResult run_scenario(const Scenario& scenario, const RunOptions& options);
 
+// The estimator's gains (L, LD), (L, LD, LW) or (L, LD, LW, LF), each in [0, 1], into `options`
+// (pinnpid-sim --estimator, run_scenario's estimator=); throws std::invalid_argument naming
+// `what` otherwise.
+void set_estimator_gains(RunOptions& options, const std::vector<double>& gains, const std::string& what);
+
 RunMetrics compute_metrics(const Scenario& scenario, const std::vector<TrajectoryRow>& rows);
 
 // The q-quantile (0..1) of `values` as the metrics take it: the sorted value at floor(q (n - 1));

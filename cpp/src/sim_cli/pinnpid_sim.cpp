@@ -142,13 +142,7 @@ int main(int argc, char** argv) {
       else if (flag == "--plant-change") options.plant_changes.push_back(parse_plant_change(value()));
       else if (flag == "--estimator") {
         const Eigen::VectorXd gains = parse_vector(flag, value());
-        if (gains.size() < 2 || gains.size() > 4 || !(gains.array() >= 0.0).all() || !(gains.array() <= 1.0).all()) {
-          throw std::invalid_argument("--estimator needs L,LD, L,LD,LW or L,LD,LW,LF, each in [0, 1]");
-        }
-        options.estimator_state_gain = gains(0);
-        options.estimator_disturbance_gain = gains(1);
-        options.estimator_model_bias_gain = gains.size() >= 3 ? gains(2) : 0.0;
-        options.estimator_model_bias_fast_gain = gains.size() == 4 ? gains(3) : 0.0;
+        set_estimator_gains(options, std::vector<double>(gains.data(), gains.data() + gains.size()), flag);
       }
       else if (flag == "--bias-from-measurements") options.estimator_bias_from_measurements = true;
       else if (flag == "--bias-jump") {
