@@ -17,8 +17,11 @@ tools/tune_fixed_pid.py) and the exact-model MPC (`nominal-mpc`) on the CVODE pl
     PID's, and <= 1.2 x the exact-model MPC's where it settles;
   - with the Routh-Hurwitz barrier: the frozen-gain margin > 0 at every step.
 It prints one table per case and, with --check, exits 1 if a bar fails. --deterministic N runs
-the adaptive controller with N iterations per step instead of the time budget (for exploring
-settings quickly; the bars are meant at the budget). --set takes run_scenario keys
+the adaptive controller with N iterations per step instead of the time budget, and the MPC with
+MPC_ITERATIONS Ipopt iterations per step (for exploring settings quickly and for ctest, where no
+clock may decide a bar: at the 20 ms budget Ipopt stops on its time limit in nearly every step,
+after 4-13 iterations, so the MPC's settling times move with the machine's speed and load; the
+bars are meant at the budget). --set takes run_scenario keys
 (`--set input_rate=30 --set estimator=1,0,0.3 --set bias_from_measurements=true`).
 """
 from __future__ import annotations
@@ -66,6 +69,7 @@ ADAPTIVE: dict[str, Any] = {}
 TV_FACTOR = 1.5
 MPC_SETTLING_FACTOR = 1.2
 FLOOR_FRACTION = 1e-5  # of the state box's width, per coordinate (see the module docstring)
+MPC_ITERATIONS = 10  # Ipopt's per step in a deterministic run (see the module docstring)
 
 
 @dataclass
@@ -109,10 +113,11 @@ def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, determini
     a_options = {**adaptive, **timed}
     if deterministic:
         a_options.update(deterministic=True, max_iterations=deterministic)
+    # The MPC first: without the Ipopt baselines it raises before the other runs.
+    mpc = run(case, "nominal-mpc", dict(deterministic=True, max_iterations=MPC_ITERATIONS) if deterministic else timed)
     a = run(case, "adaptive", a_options)
     fixed = run(case, "fixed", {})
     tuned = run(case, "tuned", {})
-    mpc = run(case, "nominal-mpc", timed)
     result = CaseResult(case)
     add = result.bars.append
     add(Bar("IAE <= tuned fixed PID", iae(a), iae(tuned), iae(a) <= iae(tuned)))

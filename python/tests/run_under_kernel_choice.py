@@ -8,8 +8,9 @@ This script forces one choice and runs the fixture check (tools/make_test_models
 the whole pytest suite under it, so that one machine exercises what several CPUs would pick;
 all but the two-rank DDP run (DDP_TEST), which the plain `pytest` entry runs once (both ranks use
 the same kernels, so the choice cannot make their weights differ; its ranks' teardown is
-python/train/cli.py's end_distributed_process), and the documentation check (DOCS_TEST: it
-compiles C++ snippets and runs no torch kernel).
+python/train/cli.py's end_distributed_process), the documentation check (DOCS_TEST: it
+compiles C++ snippets and runs no torch kernel) and the control bars (BARS_TEST: C++ closed
+loops on CVODE, no torch kernel, two minutes a run).
 
     run_under_kernel_choice.py ATEN_CAPABILITY MKL_BRANCH
 
@@ -26,6 +27,7 @@ SKIP_CODE = 77
 ROOT = Path(__file__).resolve().parents[2]
 DDP_TEST = "python/tests/test_training.py::test_ddp_two_cpu_ranks_end_with_identical_weights"
 DOCS_TEST = "python/tests/test_docs.py"
+BARS_TEST = "python/tests/test_control_bars.py"
 # The CPU flags each choice needs (torch's AVX512 path needs F, BW, VL and DQ; MKL's alike).
 NEEDS = {"default": set(), "avx2": {"avx2", "fma"}, "avx512": {"avx512f", "avx512bw", "avx512vl", "avx512dq"}}
 MKL_BRANCHES = {"COMPATIBLE": "default", "AVX2": "avx2", "AVX512": "avx512"}
@@ -68,7 +70,7 @@ def main() -> int:
     print(f"torch capability {capability}, MKL_CBWR={mkl} (MKL in torch: {has_mkl})", flush=True)
     checks = [[sys.executable, str(ROOT / "tools" / "make_test_models.py"), "--check"],
               [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(ROOT / "python" / "tests"),
-               "--deselect", DDP_TEST, "--ignore", str(ROOT / DOCS_TEST)]]
+               "--deselect", DDP_TEST, "--ignore", str(ROOT / DOCS_TEST), "--ignore", str(ROOT / BARS_TEST)]]
     for command in checks:
         result = subprocess.run(command, env=env, cwd=ROOT)
         if result.returncode != 0:

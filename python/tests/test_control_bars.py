@@ -1,9 +1,19 @@
-"""tools/control_bars.py: the bars of issue 15 that the default (`offset-free`) preset meets, held with the
-committed models at a fixed iteration count (deterministic: the timed bars at 20 ms and 2 ms are
-docs/results.md's table, which a loaded CI machine cannot reproduce), and the table it prints.
+"""tools/control_bars.py: the bars of issue 15 on every registered case, held with the committed
+models at a fixed iteration count (deterministic, the MPC too: the timed bars at 20 ms and 2 ms
+are docs/results.md's table, which a loaded CI machine cannot reproduce), and the table it prints.
 
-The bars a case misses today are named with how far off they are, so that a regression there
-fails too and a fix shows up as a bar to move into the met ones."""
+A bar that is missed today, or met with less room than rounding can take, is named with the
+largest value / bound accepted, so that a regression there fails too and a fix shows up as a bar
+to move into the met ones. Every other bar must be met.
+
+The accepted ratios come from two builds of the same code on one machine: the default one
+(-march=x86-64-v3, FMA contraction) and one without ISA flags (SSE2, no FMA), which differ only
+in rounding. On the MSD and the dc-motor every bar's value agrees to 1e-6; on the manipulator and
+the two tanks the optimiser's 100 Adam iterations per step amplify the rounding (the manipulator
+from [1, -1]: IAE 1.876 against 1.821, joint 2's input TV 1.94 against 1.68; the two tanks'
+third level step ends 0.170 against 0.085 cm off). Each ratio below is the larger of the two
+builds' value / bound plus their difference, rounded up to the next 0.05 that leaves at least
+0.01: the spread once more for a third build (another CPU, compiler or Eigen)."""
 from __future__ import annotations
 
 import importlib.util
@@ -20,16 +30,48 @@ spec.loader.exec_module(control_bars)
 
 ITERATIONS = 100  # per step, deterministic (as tools/control_bars.py --deterministic 100)
 
-# case -> {bar name prefix: the largest value / bound accepted for a bar missed today, and why}.
+# case -> {bar name prefix: the largest value / bound accepted}; the comments give the two
+# builds' value / bound (default build, build without ISA flags).
 MISSED = {
-    # Every bar, the Routh-Hurwitz margin included (measured: IAE 0.82x the tuned PID's, late
-    # errors 0.55-0.75x their bounds, the settling bars one 0.2 s step inside).
+    # (P6) weighs e^2 and u^2, the tuned PID was chosen for IAE at the gain box's edge: 1.048,
+    # 1.047. Joint 2's input TV is met with 9 % and 19 % to spare: 0.914, 0.814.
+    "manipulator-regulation": {"IAE <= tuned": 1.1, "input TV u1": 1.05},
+    # The start's swing (the first five inputs of joint 2 alternate): IAE 1.200, 1.166; joint
+    # 2's settling 1.8 and 1.4 s against 1.2 x the MPC's 1.0 s; input TV 1.102, 1.205 (joint 1)
+    # and 1.834, 1.585 (joint 2).
+    "manipulator-regulation from [1, -1, 0, 0]": {"IAE <= tuned": 1.25, "settling x1 seg 0": 1.85,
+                                                  "input TV u0": 1.35, "input TV u1": 2.1},
+    # IAE 1.044, 1.039; joint 2 settles one or two steps late (4.4, 4.6 s against 4.2 s);
+    # input TV 2.269, 2.371.
+    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.1, "settling x1 seg 0": 1.15,
+                                                     "input TV u1": 2.5},
+    # Joint 2 after the first step: 0.954, 1.040 (met on one build only); its settling after
+    # the last step 1.8 s against 1.2 x the MPC's 0.8 s on both; its input TV 1.766, 1.706.
+    "manipulator-servo": {"late error x1 seg 0": 1.15, "settling x1 seg 4": 1.95, "input TV u1": 1.85},
+    "msd-servo": {},
+    # The second step ends 1.2 % above the fixed PID's late error on both builds.
+    "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.05},
+    # Every bar, the Routh-Hurwitz margin included (min 0.0136, 0.0142).
     "msd-servo-stable": {},
-    # The grid-tuned PID was chosen on this scenario for IAE; (P6) weighs e^2: 852 against 789.
-    # At 100 iterations per step the third level step ends 0.17 cm off against the SIMC PID's
-    # 0.087 (at the 0.5 s budget, with the scenario's 300 iterations, 0.078: docs/results.md).
-    "two-tank-levels": {"IAE <= tuned": 1.15, "late error x0 seg 2": 2.5},
+    "dc-motor-regulation": {},
+    # IAE 1.043 against the tuned PID (the grid's gains 12, 0, 1.3 beat the model here).
+    "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
+    "dc-motor-regulation from [-1.5, 0, 0, 0]": {},
+    # At 100 iterations per step the servo's IAE is 1.040 and 1.053 of the tuned PID's (timed at
+    # 20 ms, with more iterations, 0.86: docs/results.md).
+    "dc-motor-servo": {"IAE <= tuned": 1.1},
+    "dc-motor-servo from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
+    # The grid-tuned PID was chosen on this scenario for IAE: 1.080, 1.087. The third level step
+    # ends 1.947 and 0.977 x the SIMC PID's late error (0.17 and 0.085 cm).
+    "two-tank-levels": {"IAE <= tuned": 1.15, "late error x0 seg 2": 2.95},
+    # The noisy branch's model bias learns the inflow in about 20 steps (100 s): IAE 2.828,
+    # 2.810; the late error after the inflow step 2.896, 0.863.
+    "two-tank-disturbance": {"IAE <= tuned": 2.9, "late error x0 seg 1": 4.95},
 }
+
+
+def test_every_registered_case_is_checked() -> None:
+    assert sorted(MISSED) == sorted(c.label for c in control_bars.CASES)
 
 
 @pytest.mark.parametrize("label", sorted(MISSED))
@@ -41,7 +83,7 @@ def test_the_default_preset_meets_its_bars(label: str) -> None:
         if "needs the Ipopt baselines" not in str(error):
             raise
         pytest.skip(f"the settling bars compare with the exact-model MPC, absent here: {error}")
-    assert len(result.bars) >= 4
+    assert len(result.bars) >= 3  # IAE, a late error, an input TV at least
     for bar in result.bars:
         allowed = [ratio for prefix, ratio in MISSED[label].items() if bar.what.startswith(prefix)]
         if allowed:
