@@ -19,9 +19,9 @@ tools/tune_fixed_pid.py) and the exact-model MPC (`nominal-mpc`) on the CVODE pl
 It prints one table per case and, with --check, exits 1 if a bar fails. --deterministic N runs
 the adaptive controller with N iterations per step instead of the time budget, and the MPC with
 MPC_ITERATIONS Ipopt iterations per step (for exploring settings quickly and for ctest, where no
-clock may decide a bar: at the 20 ms budget Ipopt stops on its time limit in nearly every step,
-after 4-13 iterations, so the MPC's settling times move with the machine's speed and load; the
-bars are meant at the budget). --set takes run_scenario keys
+clock may decide a bar: at the 20 ms budget Ipopt stops on its time limit in most steps, on
+the manipulator in every one after 2-9 iterations, so the MPC's settling times move with the
+machine's speed and load: docs/results.md; the bars are meant at the budget). --set takes run_scenario keys
 (`--set input_rate=30 --set estimator=1,0,0.3 --set bias_from_measurements=true`).
 """
 from __future__ import annotations

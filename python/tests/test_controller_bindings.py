@@ -169,9 +169,10 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     base = {"preset": "paper", "deterministic": True, "max_iterations": 5}
     plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
     for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)},
-                  {"learning_rate": 0.03}, {"error_penalty_width": 0.05}):
+                  {"learning_rate": 0.03}, {"error_penalty_width": 0.05}, {"carry_adam_moments": True}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
     assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
+    assert plain["metrics"]["settings"]["adam_moments"] == "reset"  # every step, the paper's m = v = 0
     assert plain["metrics"]["settings"]["error_penalty_width"] == "0.000000 x box half-width"  # quadratic
     stable = pinnpid.run_scenario("msd-servo-stable", "adaptive", **base)
     assert not np.array_equal(stable["gains"],

@@ -336,6 +336,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "gain_centre") options.gain_centre = py::cast<std::string>(value);
     else if (key == "gain_smoothness") options.gain_smoothness = py::cast<double>(value);
     else if (key == "learning_rate") options.learning_rate = py::cast<double>(value);
+    else if (key == "carry_adam_moments") options.carry_adam_moments = py::cast<bool>(value);
     else if (key == "derivative_filter") options.derivative_filter = py::cast<double>(value);
     else if (key == "anti_windup") options.anti_windup = py::cast<std::string>(value);
     else if (key == "tracking_time_constant") options.tracking_time_constant = py::cast<double>(value);
@@ -497,7 +498,7 @@ void bind_controller(py::module_& mod) {
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
-          "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, "
+          "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, carry_adam_moments, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), gains, barrier, "
           "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "

@@ -149,6 +149,7 @@ class AdaptiveLoop : public LoopController {
     s.gain_regularization = parse_gain_centre(options.gain_centre);
     s.gain_smoothness_weight = options.gain_smoothness;
     if (options.learning_rate > 0.0) s.adam.learning_rate = options.learning_rate;
+    if (options.carry_adam_moments) s.adam.reset_moments_each_step = false;
     s.derivative_filter_time = options.derivative_filter;
     s.anti_windup_strategy = parse_anti_windup(options.anti_windup);
     if (options.tracking_time_constant > 0.0) s.tracking_time_constant = options.tracking_time_constant;
@@ -725,6 +726,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"gain_centre", options.gain_centre},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
                      {"learning_rate", std::to_string(options.learning_rate > 0.0 ? options.learning_rate : AdamSettings{}.learning_rate)},
+                     {"adam_moments", options.carry_adam_moments ? "carried" : "reset"},
                      {"derivative_filter", std::to_string(options.derivative_filter)},
                      {"anti_windup", options.anti_windup},
                      {"tracking_time_constant", std::to_string(options.tracking_time_constant)},

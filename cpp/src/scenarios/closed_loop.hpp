@@ -80,6 +80,9 @@ struct RunOptions {
   std::string gain_centre = "zero";
   double gain_smoothness = 0.0;
   double learning_rate = -1.0;  // Adam's; <= 0: AdamSettings' default (the paper's 1e-2)
+  // Adam's moment estimates carried from one step to the next with the warm-started gains
+  // (AdamSettings::reset_moments_each_step = false); the paper resets them every step.
+  bool carry_adam_moments = false;
   // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:
   // the settings' default (the paper's 1e4 -> 1e-3).
   // T_f of the derivative filter [s] (AdaptivePidSettings::derivative_filter_time); 0: none.

@@ -72,7 +72,7 @@ void usage(std::ostream& out) {
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -123,6 +123,7 @@ int main(int argc, char** argv) {
       else if (flag == "--gain-centre") options.gain_centre = value();
       else if (flag == "--gain-smoothness") options.gain_smoothness = parse_double(flag, value());
       else if (flag == "--learning-rate") options.learning_rate = parse_double(flag, value());
+      else if (flag == "--carry-adam-moments") options.carry_adam_moments = true;
       else if (flag == "--gains") options.gains = parse_vector(flag, value());
       else if (flag == "--preset") options.preset = value();
       else if (flag == "--derivative-filter") options.derivative_filter = parse_double(flag, value());
