@@ -62,7 +62,6 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "state_upper": None,
     "domain_margin": 0.05,
     "anti_windup": True,
-    "integral_limit": math.inf,
     "adam_learning_rate": 1e-2,
     "adam_beta1": 0.9,
     "adam_beta2": 0.999,

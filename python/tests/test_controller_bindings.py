@@ -236,7 +236,7 @@ def test_the_pid_block_api_from_python() -> None:
         pinnpid.AdaptivePid(MSD, {**msd, "angle_wraparound": [True]})
 
 
-def test_the_anti_windup_rate_limit_and_deadband_keys() -> None:
+def test_the_anti_windup_integral_box_rate_limit_and_deadband_keys() -> None:
     msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 0,
            "innovation_limit": 0.0}
     x = np.array([0.0, 0.0])
@@ -257,6 +257,16 @@ def test_the_anti_windup_rate_limit_and_deadband_keys() -> None:
         back.step(x, np.array([0.9, 0.0]))
     # e_int = dT e + dT / (T_t Ki) (u_max - v_0) with v_0 = Kp e (e_int_0 = 0).
     assert back.integral_error[0] == pytest.approx(0.2 * 0.9 + 0.2 / 0.5 * (1.0 - 1.8), abs=1e-12)
+    # The error integral's box: e = 0.2 for ten steps winds e_int up to its upper limit 0.1.
+    boxed = pinnpid.AdaptivePid(MSD, {**msd, "integral_lower": [-0.3, -1.0], "integral_upper": [0.1, 1.0]})
+    boxed.set_gains(np.array([1.0, 1.0, 0.0]), adapt=False)
+    for _ in range(10):
+        boxed.step(x, np.array([0.2, 0.0]))
+    assert boxed.integral_error[0] == 0.1
+    with pytest.raises(ValueError, match="integral_lower must be <= 0 and integral_upper >= 0"):
+        pinnpid.AdaptivePid(MSD, {**msd, "integral_lower": [0.1, -1.0]})
+    with pytest.raises(ValueError, match=r"settings\['integral_upper'\]: expected a 1-D array of length 2"):
+        pinnpid.AdaptivePid(MSD, {**msd, "integral_upper": [0.1]})
     with pytest.raises(ValueError, match="unknown value 'sometimes'"):
         pinnpid.AdaptivePid(MSD, {**msd, "anti_windup_strategy": "sometimes"})
     with pytest.raises(ValueError, match="tracking_time_constant must be positive"):

@@ -342,6 +342,8 @@ class AdaptivePid {
   // 0..horizon-1 (optimiser saturation).
   const State& predicted_state(int j) const noexcept { return problem_.predicted_state(j); }
   const InputVector& predicted_input(int j) const noexcept { return problem_.predicted_input(j); }
+  // e_int_j of the last rollout (inside the integral's box).
+  const State& predicted_integral(int j) const noexcept { return problem_.predicted_integral(j); }
 
  private:
   // The settings' problems, for a model of n states and m inputs.
@@ -411,7 +413,9 @@ class AdaptivePid {
     if (!s.deterministic && !s.clock.valid()) return "a timed controller needs a clock (or deterministic = true)";
     if (!(s.domain_margin >= Scalar(0))) return "domain_margin must be non-negative";
     if (!(s.innovation_limit >= Scalar(0))) return "innovation_limit must be non-negative";
-    if (!(s.integral_limit > Scalar(0))) return "integral_limit must be positive";
+    if (!(s.integral_lower.array() <= Scalar(0)).all() || !(s.integral_upper.array() >= Scalar(0)).all()) {
+      return "integral_lower must be <= 0 and integral_upper >= 0 (the box holds the integral 0 of reset()), not NaN";
+    }
     if (s.anti_windup_strategy != AntiWindupStrategy::kConditionalIntegration &&
         s.anti_windup_strategy != AntiWindupStrategy::kBackCalculation) {
       return "anti_windup_strategy must be one of the AntiWindupStrategy values";
@@ -451,7 +455,8 @@ class AdaptivePid {
   // given vectors of other sizes).
   static bool sized(const Settings& s, int n, int m) noexcept {
     for (const auto* x : {&s.state_weight, &s.terminal_weight, &s.reference_init, &s.setpoint_weight,
-                          &s.derivative_setpoint_weight, &s.error_deadband, &s.error_penalty_width, &s.state_domain.lower, &s.state_domain.upper,
+                          &s.derivative_setpoint_weight, &s.error_deadband, &s.error_penalty_width, &s.integral_lower, &s.integral_upper,
+                          &s.state_domain.lower, &s.state_domain.upper,
                           &s.estimator.state_gain, &s.estimator.disturbance_gain, &s.estimator.model_bias_gain,
                           &s.estimator.model_bias_fast_gain}) {
       if (x->size() != n) return false;
@@ -531,7 +536,7 @@ class AdaptivePid {
           integral(l) += span / settings_.tracking_time_constant * (input_previous_(l) - output_previous_(l)) / ki;
         }
       }
-      integral(l) = detail::safe_clip(integral(l), -settings_.integral_limit, settings_.integral_limit, Scalar(0));
+      integral(l) = detail::safe_clip(integral(l), settings_.integral_lower(l), settings_.integral_upper(l), Scalar(0));
     }
     problem_.initial_integral() = integral;
     problem_.initial_derivative() =
@@ -826,8 +831,8 @@ class AdaptivePid {
       const Scalar ki = last_good_gains_(input_size() + i);
       if (!(std::fabs(ki) > Scalar(0))) continue;
       Scalar& integral = problem_.initial_integral()(i);
-      integral = detail::safe_clip(integral + (manual_input_(i) - output(i)) / ki, -settings_.integral_limit,
-                                   settings_.integral_limit, integral);
+      integral = detail::safe_clip(integral + (manual_input_(i) - output(i)) / ki, settings_.integral_lower(i),
+                                   settings_.integral_upper(i), integral);
     }
   }
 

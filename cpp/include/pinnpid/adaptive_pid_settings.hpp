@@ -310,8 +310,15 @@ struct AdaptivePidSettings {
   // of the gap between the saturated input and the unclipped output (T_t >= dT avoids
   // overshooting it). Must be positive (+inf: no tracking). Used only with kBackCalculation.
   Scalar tracking_time_constant = Scalar(1);
-  // |e_int| of the controller state is clamped to this, per coordinate.
-  Scalar integral_limit = std::numeric_limits<Scalar>::infinity();
+  // The box of the error integral e_int, per state coordinate (ros2_controllers' i_clamp_min,
+  // i_clamp_max; one-sided where the input box is, e.g. a pump that cannot run backwards). It
+  // clamps the error integral, not the Ki e_int term as ros2 does: the gains change every step,
+  // and a clamp on the term would let e_int wind up wherever Ki is small. In the applied law
+  // (after conditional integration or back-calculation, and in the bumpless manual tracking)
+  // and in the rollout, so the optimiser sees it (its adjoint takes d e_int / d(unclamped) = 0
+  // where it clamps). Must contain 0, the integral after reset(). Default: none.
+  StateVector integral_lower = StateVector::Constant(state_size_, -std::numeric_limits<Scalar>::infinity());
+  StateVector integral_upper = StateVector::Constant(state_size_, std::numeric_limits<Scalar>::infinity());
 
   // ---- the optimiser -------------------------------------------------------------------------
   AdamSettings adam;

@@ -218,7 +218,8 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "state_upper") s.state_domain.upper = vector_from(v, n_, key);
     else if (key == "domain_margin") s.domain_margin = real();
     else if (key == "anti_windup") s.anti_windup = py::cast<bool>(v);
-    else if (key == "integral_limit") s.integral_limit = real();
+    else if (key == "integral_lower") s.integral_lower = vector_from(v, n_, key);
+    else if (key == "integral_upper") s.integral_upper = vector_from(v, n_, key);
     else if (key == "anti_windup_strategy") {
       s.anti_windup_strategy = enum_from<AntiWindupStrategy>(
           v, key, {{"conditional_integration", AntiWindupStrategy::kConditionalIntegration},

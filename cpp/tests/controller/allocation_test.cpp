@@ -83,12 +83,15 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.derivative_setpoint_weight.setConstant(variant == 4 ? 0.0f : 1.0f);
       settings.derivative_filter_time = variant == 4 ? 0.5f : 0.0f;
       settings.angle_wraparound(0) = variant == 4;
-      // Variant 5: back-calculation anti-windup, the output rate limit and the error deadband.
+      // Variant 5: back-calculation anti-windup, the output rate limit, the error deadband and
+      // a one-sided box on the error integral.
       settings.anti_windup_strategy = variant == 5 ? pinnpid::AntiWindupStrategy::kBackCalculation
                                                    : pinnpid::AntiWindupStrategy::kConditionalIntegration;
       settings.tracking_time_constant = 0.5f;
       settings.input_rate_limit.setConstant(variant == 5 ? 0.05f : std::numeric_limits<float>::infinity());
       settings.error_deadband.setConstant(variant == 5 ? 0.01f : 0.0f);
+      settings.integral_lower.setConstant(variant == 5 ? -0.05f : -std::numeric_limits<float>::infinity());
+      settings.integral_upper.setConstant(std::numeric_limits<float>::infinity());
       settings.max_iterations = 10;
       settings.budget_us = 2000.0;
       using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;

@@ -580,4 +580,61 @@ TEST(PidBlockGradient, ErrorDeadbandMatchesCentralDifferences) {
   }
 }
 
+// The error integral's box in the rollout: e_int_{j+1} = clip(e_int_j + dT (e_j + e_{j+1}) / 2,
+// lower, upper), its adjoint masked where it clamps. The joints' errors start at 1.6 and -1.2,
+// so their integrals reach the box within the horizon: some entries clamped, some inside, every
+// unclamped value at least 2e-4 from the edge it would cross (the stencil must not straddle the
+// kink), with trapezoid quadrature (the unclamped value is then e_int_j + dT (e_j + e_{j+1}) / 2).
+TEST(PidBlockGradient, IntegralBoxMatchesCentralDifferences) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  for (auto schedule : {GainSchedule::kHeld, GainSchedule::kPerStep}) {
+    auto settings = pinnpid_test::manipulator_settings(model);
+    settings.deterministic = true;
+    settings.gain_schedule = schedule;
+    settings.quadrature = Quadrature::kTrapezoid;
+    const Eigen::Vector4d x(-1.6, 1.2, 0.1, -0.1);
+    const Eigen::Vector4d reference(0.0, 0.0, 0.0, 0.0);
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> plain(model.net, settings);
+    std::mt19937 rng(5);
+    const std::vector<double> parameters = random_parameters(plain, rng, 0.2, {1.5, 1.5, 1.5, 1.5, 0.3, 0.3});
+    bool found = false;
+    for (double upper : {0.9, 0.8, 1.0, 0.7, 1.1, 0.6}) {
+      auto boxed = settings;
+      boxed.integral_lower << -upper / 2, -upper / 2, -1e9, -1e9;  // one-sided in effect on joint 1
+      boxed.integral_upper << upper, upper, 1e9, 1e9;
+      pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> controller(model.net, boxed);
+      const double with = controller.cost(x, reference, parameters.data());
+      double margin = 1e9;
+      int clamped = 0, inside = 0;
+      for (int j = 0; j < controller.horizon(); ++j) {
+        for (int i = 0; i < 2; ++i) {
+          const double e0 = reference(i) - controller.predicted_state(j)(i);
+          const double e1 = reference(i) - controller.predicted_state(j + 1)(i);
+          const double free = controller.predicted_integral(j)(i) + 0.5 * settings.dt * (e0 + e1);
+          const double lo = boxed.integral_lower(i), hi = boxed.integral_upper(i);
+          margin = std::min({margin, std::fabs(free - lo), std::fabs(free - hi)});
+          (free < lo || free > hi ? clamped : inside) += 1;
+          const double expected = std::clamp(free, lo, hi);
+          if (std::fabs(controller.predicted_integral(j + 1)(i) - expected) > 1e-12) {
+            ADD_FAILURE() << "e_int_" << j + 1 << "(" << i << ") = " << controller.predicted_integral(j + 1)(i)
+                          << ", clip of the trapezoid sum " << expected;
+          }
+        }
+      }
+      if (margin < 2e-4 || clamped == 0 || inside == 0) continue;
+      found = true;
+      double scale = 0.0;
+      const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
+      const double without = plain.cost(x, reference, parameters.data());
+      std::printf("[ schedule %d ] integral box [-%.2g, %.2g] (%d entries clamped, %d inside, margin %.2e): relative "
+                  "gradient error %.2e (max |dC/dF| %.3g), cost %.6g (free integral %.6g)\n",
+                  static_cast<int>(schedule), upper / 2, upper, clamped, inside, margin, error, scale, with, without);
+      EXPECT_LE(error, 1e-6);
+      EXPECT_GT(std::fabs(with - without), 1e-3 * std::fabs(without));  // it is in the rollout
+      break;
+    }
+    EXPECT_TRUE(found) << "no box with a margin of 2e-4 from every unclamped integral";
+  }
+}
+
 }  // namespace

@@ -303,4 +303,44 @@ TEST(PidBlock, ErrorDeadbandZeroesSmallErrorsInThePidTerms) {
   EXPECT_NE(settings_error(model, s).find("error_deadband must be finite and non-negative"), std::string::npos);
 }
 
+// The error integral's box (ros2's i_clamp_min / i_clamp_max), with sides of different size:
+// the state held at 0, an error of +0.2 drives e_int up to its upper limit 0.1 and one of -0.2
+// down to its lower limit -0.3, where the input is the PID law on the clamped integral; the
+// same controller without the box winds past it.
+TEST(PidBlock, IntegralBoxClampsEachSideOfTheErrorIntegral) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto s = frozen_settings(model);
+  s.initial_gains << 1.2, 1.0, 0.0;
+  auto free_settings = s;
+  s.integral_lower << -0.3, -1.0;
+  s.integral_upper << 0.1, 1.0;
+  const double kp = 1.2, ki = 1.0, e = 0.2;
+  Controller controller(model.net, s);
+  Controller unclamped(model.net, free_settings);
+  controller.freeze_gains(true);
+  unclamped.freeze_gains(true);
+  const State x(0.0, 0.0);
+  for (const double error : {e, -e}) {
+    for (int k = 0; k < 20; ++k) {
+      const double input = controller.step(x, State(error, 0.0)).input(0);
+      unclamped.step(x, State(error, 0.0));
+      EXPECT_NEAR(input, kp * error + ki * controller.integral_error()(0), 1e-12) << "step " << k;
+      EXPECT_GE(controller.integral_error()(0), -0.3);
+      EXPECT_LE(controller.integral_error()(0), 0.1);
+    }
+    EXPECT_EQ(controller.integral_error()(0), error > 0.0 ? 0.1 : -0.3);
+    if (error > 0.0) {
+      EXPECT_GT(unclamped.integral_error()(0), 0.5);  // 19 x dT x 0.2 without the box
+    }
+  }
+  for (const double lower : {0.1, std::numeric_limits<double>::quiet_NaN()}) {
+    auto bad = s;
+    bad.integral_lower(0) = lower;
+    EXPECT_NE(settings_error(model, bad).find("integral_lower must be <= 0 and integral_upper >= 0"), std::string::npos);
+  }
+  auto bad = s;
+  bad.integral_upper(1) = -0.5;
+  EXPECT_NE(settings_error(model, bad).find("integral_lower must be <= 0 and integral_upper >= 0"), std::string::npos);
+}
+
 }  // namespace

@@ -42,11 +42,14 @@
 //   dC/dw_j = rs_j dC/du_j,  dC/dv_j = sat'(v_j) dC/dw_j - k_j .* gi,
 //   gE = F_j' dC/dv_j,  dC/dF_j = dC/dv_j E_j' + mu dTheta/dF_j
 //   (+ back-calculation: dC/dKi_j(i) -= gi(i) k_j(i) (u_j(i) - v_j(i)) / Ki_j(i))
+//   (+ the error integral's box: gi is first multiplied by its mask, 1 where e_int_{j+1} is
+//   inside the box and 0 where it clamps, so every use above is of the unclamped value)
 // where A_j, B_j are the blocks d phi / d x0 and d phi / d u of the model Jacobian (the model
 // bias, the setpoint-weight terms and u_ff do not depend on the gains or the states, so they
 // add nothing to the adjoint).
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <initializer_list>
@@ -123,6 +126,9 @@ class HorizonProblem {
     rate_limit_.setConstant(m(), std::numeric_limits<Scalar>::infinity());
     rate_scale_.setOnes(m());
     wrap_.setConstant(n(), false);
+    integral_lower_.setConstant(n(), -std::numeric_limits<Scalar>::infinity());
+    integral_upper_.setConstant(n(), std::numeric_limits<Scalar>::infinity());
+    for (State& x : integral_mask_) x.setOnes(n());
     reference_.setZero(n(), MaxHorizon + 1);
     for (State& x : x_) x.setZero(n());
     for (State& x : e_) x.setZero(n());
@@ -167,6 +173,14 @@ class HorizonProblem {
     rate_active_ = (rate_weight_.array() != Scalar(0)).any();
     deadband_ = settings.error_deadband;
     deadband_any_ = (deadband_.array() > Scalar(0)).any();
+    integral_lower_ = settings.integral_lower;
+    integral_upper_ = settings.integral_upper;
+    integral_clamped_ = false;
+    for (int i = 0; i < n(); ++i) {
+      if (std::isfinite(static_cast<double>(integral_lower_(i))) || std::isfinite(static_cast<double>(integral_upper_(i)))) {
+        integral_clamped_ = true;
+      }
+    }
     rate_limit_ = settings.input_rate_limit;
     rate_limited_ = false;
     for (int i = 0; i < m(); ++i) {
@@ -385,6 +399,15 @@ class HorizonProblem {
           ei_[s + 1](i) += back_gain_[s](i) * (u_[s](i) - v_[s](i));
         }
       }
+      if (integral_clamped_) {
+        // The error integral's box, as in the applied law; the mask (1 inside, 0 where it
+        // clamps) is d e_int_{j+1} / d(unclamped) for the adjoint.
+        for (int i = 0; i < n(); ++i) {
+          const Scalar unclamped = ei_[s + 1](i);
+          ei_[s + 1](i) = std::min(std::max(unclamped, integral_lower_(i)), integral_upper_(i));
+          integral_mask_[s](i) = ei_[s + 1](i) == unclamped ? Scalar(1) : Scalar(0);
+        }
+      }
       e_[s + 1] = wrapped(reference_.col(j + 1) - x_[s + 1]);
       if (deadband_any_) {
         pe_[s + 1] = deadbanded(e_[s + 1], &mask_[s + 1]);
@@ -419,6 +442,7 @@ class HorizonProblem {
   // Predicted states x_0..x_T and inputs u_0..u_{T-1} of the last evaluate().
   const State& predicted_state(int j) const noexcept { return x_[static_cast<std::size_t>(j)]; }
   const InputVector& predicted_input(int j) const noexcept { return u_[static_cast<std::size_t>(j)]; }
+  const State& predicted_integral(int j) const noexcept { return ei_[static_cast<std::size_t>(j)]; }
 
   const Scalar* gains_of(const Scalar* values, int j) const noexcept {
     return schedule_ == GainSchedule::kPerStep ? values + j * gains_ : values;
@@ -459,6 +483,7 @@ class HorizonProblem {
     InputVector gu_next = InputVector::Zero(m());  // (1 - rs_{j+1}) dC/du_{j+1}: u_{j+1} on u_j
     for (int j = horizon_ - 1; j >= 0; --j) {
       const std::size_t s = static_cast<std::size_t>(j);
+      if (integral_clamped_) gi = integral_mask_[s].cwiseProduct(gi);  // onto the unclamped e_int_{j+1}
       const State g_difference = raw_share * inv_dt * gd;  // dC / d(dz(e_{j+1}) - dz(e_j))
       State gy, gxj;
       if (deadband_any_) {
@@ -605,6 +630,9 @@ class HorizonProblem {
   bool wrap_any_ = false;
   State deadband_;  // error deadband per coordinate
   bool deadband_any_ = false;
+  State integral_lower_;  // the error integral's box (+-inf: none)
+  State integral_upper_;
+  bool integral_clamped_ = false;
   InputVector rate_limit_;  // r of |u_j - u_{j-1}| <= r (+inf: none)
   InputVector rate_scale_;  // s of the smooth rate clip: saturation_width * r
   bool rate_limited_ = false;
@@ -629,6 +657,7 @@ class HorizonProblem {
   std::array<State, MaxHorizon + 1> mask_{};  // dz'(e_j): 0 inside the band, 1 outside
   std::array<State, MaxHorizon> end_mask_{};  // dz' of the quadrature's r_j - x_{j+1}
   std::array<State, MaxHorizon> mid_mask_{};  // dz' of its midpoint (Simpson)
+  std::array<State, MaxHorizon> integral_mask_{};  // 1 where e_int_{j+1} is inside its box, 0 where clamped
   std::array<ErrorVector, MaxHorizon> error_{};
   std::array<InputVector, MaxHorizon> v_{};
   std::array<InputVector, MaxHorizon> u_{};
