@@ -134,6 +134,14 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
         pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_state_gain": [2.0, 0.5]})
     with pytest.raises(ValueError, match="model_bias_jump must be positive"):
         pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_model_bias_jump": 0.0})
+    # The bias's samples clipped to the monitor's limit (2 % of the box): a jump of the
+    # measurement far beyond it moves the bias (gain 1) by the limit alone.
+    clipped = pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_model_bias_gain": [1.0, 1.0],
+                                        "estimator_model_bias_clipped": True})
+    clipped.step(np.array([0.1, 0.0]), np.array([0.3, 0.0]))
+    bias = clipped.step(np.array([0.9, 0.0]), np.array([0.3, 0.0]))["model_bias"]
+    box = pinnpid.Mlp.load(MSD).state_box
+    assert abs(bias[0]) == pytest.approx(0.02 * (box[1][0] - box[0][0]), rel=1e-12)
     raw = pinnpid.run_scenario("msd-servo", controller="adaptive", preset="paper", deterministic=True,
                                max_iterations=5)
     estimated = pinnpid.run_scenario("msd-servo", controller="adaptive", preset="paper", deterministic=True,
@@ -173,6 +181,8 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
     assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
     assert plain["metrics"]["settings"]["adam_moments"] == "reset"  # every step, the paper's m = v = 0
+    clipped = pinnpid.run_scenario("msd-servo", "adaptive", estimator=(1, 0, 0.3), bias_clip=True, **base)
+    assert clipped["metrics"]["settings"]["estimator"].endswith(",clipped")
     assert plain["metrics"]["settings"]["error_penalty_width"] == "0.000000 x box half-width"  # quadratic
     stable = pinnpid.run_scenario("msd-servo-stable", "adaptive", **base)
     assert not np.array_equal(stable["gains"],

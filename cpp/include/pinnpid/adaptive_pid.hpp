@@ -615,6 +615,15 @@ class AdaptivePid {
         model_->forward(z, measured_prediction_, workspace_);
         sample = measured - disturbance_ - measured_prediction_;
       }
+      if (e.model_bias_clipped && settings_.innovation_limit > Scalar(0)) {
+        for (int i = 0; i < state_size(); ++i) {
+          const Scalar limit =
+              settings_.innovation_limit * (settings_.state_domain.upper(i) - settings_.state_domain.lower(i));
+          if (!std::isfinite(static_cast<double>(limit))) continue;
+          const Scalar w = problem_.model_bias()(i);
+          sample(i) = w + std::min(std::max(sample(i) - w, -limit), limit);
+        }
+      }
       bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
                            e.model_bias_jump);
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);

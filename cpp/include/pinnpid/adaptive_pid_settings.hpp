@@ -162,6 +162,12 @@ struct BarrierSettings {
 // rest, and a load or an inflow that appears during operation is followed at the fast gain
 // (measured on two-tank-disturbance: docs/results.md; not in the default preset, since it also
 // follows a persistent error that moves with the operating point).
+//
+// model_bias_clipped: each coordinate's sample enters w at most the measurement monitor's limit
+// (innovation_limit x the state box's width) away from w, so that a stuck sensor or a spike,
+// which the monitor flags, moves w by at most gain x limit per step instead of taking w with
+// it; a persistent change is still learnt, at that rate at most. No clip where innovation_limit
+// is 0 or the box is infinite.
 template <typename Scalar, int N, int MaxN = N>
 struct StateEstimatorSettings {
   using StateVector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
@@ -179,6 +185,7 @@ struct StateEstimatorSettings {
   bool model_bias_from_measurements = false;
   StateVector model_bias_fast_gain = StateVector::Zero(state_size_);
   Scalar model_bias_jump = Scalar(4);
+  bool model_bias_clipped = false;
 };
 
 // N states and M inputs; N = M = Eigen::Dynamic with capacities MaxN, MaxM for a runtime-sized

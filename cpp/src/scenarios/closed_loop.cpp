@@ -171,6 +171,7 @@ class AdaptiveLoop : public LoopController {
       for (int i : sc.controlled) s.estimator.model_bias_fast_gain(i) = options.estimator_model_bias_fast_gain;
       if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
+      s.estimator.model_bias_clipped = options.estimator_bias_clipped;
     }
     model_->check_fits(s);
     pid_ = std::make_unique<Controller>(model_->net, s, constraint);
@@ -746,7 +747,8 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                                              ? " jump " + std::to_string(options.estimator_model_bias_jump)
                                                              : "")
                                                   : "") +
-                                             (options.estimator_bias_from_measurements ? ",measurements" : "")
+                                             (options.estimator_bias_from_measurements ? ",measurements" : "") +
+                                             (options.estimator_bias_clipped ? ",clipped" : "")
                                        : "off"}};
 
   const double budget_us = options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt;

@@ -120,6 +120,9 @@ struct RunOptions {
   // The bias learns from consecutive measurements (StateEstimatorSettings::
   // model_bias_from_measurements) instead of the filtered innovation.
   bool estimator_bias_from_measurements = false;
+  // Its samples clipped to the measurement monitor's limit (StateEstimatorSettings::
+  // model_bias_clipped).
+  bool estimator_bias_clipped = false;
   std::vector<Fault> faults;
   // The simulated ("real") plant: its registration's default parameters with these set by name
   // (a plant that differs from the nominal model a PINN was trained on). nominal-mpc, the

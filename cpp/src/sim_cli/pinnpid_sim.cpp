@@ -72,7 +72,7 @@ void usage(std::ostream& out) {
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-clip]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -146,6 +146,7 @@ int main(int argc, char** argv) {
         set_estimator_gains(options, std::vector<double>(gains.data(), gains.data() + gains.size()), flag);
       }
       else if (flag == "--bias-from-measurements") options.estimator_bias_from_measurements = true;
+      else if (flag == "--bias-clip") options.estimator_bias_clipped = true;
       else if (flag == "--bias-jump") {
         options.estimator_model_bias_jump = parse_double(flag, value());
         if (!(options.estimator_model_bias_jump > 0.0)) throw std::invalid_argument("--bias-jump must be positive");

@@ -26,9 +26,10 @@ struct LoopTrace {
 
 // Closes the loop on the model (plus `plant_bias` per interval from step `bias_from` on) towards
 // z_ref = 0.3 for `steps` steps; the measurement is the true state plus `offset` plus Gaussian
-// noise of `sigma` on z (fixed seed).
+// noise of `sigma` on z (fixed seed), plus `spike` on z at step `spike_at`.
 LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Settings& settings, int steps,
-                   const State& offset, double sigma, const State& plant_bias = State::Zero(), int bias_from = 0) {
+                   const State& offset, double sigma, const State& plant_bias = State::Zero(), int bias_from = 0,
+                   int spike_at = -1, double spike = 0.0) {
   auto controller = std::make_unique<Controller>(model.net, settings);
   Net::Workspace workspace;
   std::mt19937_64 rng(7);
@@ -38,7 +39,7 @@ LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Setti
   LoopTrace trace;
   for (int k = 0; k < steps; ++k) {
     State y = x + offset;
-    y(0) += sigma * gauss(rng);
+    y(0) += sigma * gauss(rng) + (k == spike_at ? spike : 0.0);
     const auto& r = controller->step(y, reference);
     EXPECT_TRUE(r.input.allFinite());
     trace.truth.push_back(x);
@@ -226,6 +227,34 @@ TEST(StateEstimator, ModelBiasChangeDetectorFollowsAStepAndAveragesAtRest) {
 
 // Sensor noise is averaged through the model: the estimate is closer to the truth than the
 // measurement, and the applied input varies less than on the raw measurement.
+// model_bias_clipped: a sample enters the bias at most the measurement monitor's limit
+// (innovation_limit x the box width) away from it, so one spike of 10x the limit on z moves the
+// bias by gain x limit instead of gain x spike; a model error below the limit (the constant push
+// of ModelBiasLearnsAConstantModelError...) is learnt bit for bit as without the clip.
+TEST(StateEstimator, ClippedModelBiasMovesAtMostGainTimesTheMonitorsLimitPerStep) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto plain = estimator_settings(model, 1.0, 0.0);
+  plain.estimator.model_bias_gain.setConstant(0.3);
+  auto clipped = plain;
+  clipped.estimator.model_bias_clipped = true;
+  const State limit = clipped.innovation_limit * (clipped.state_domain.upper - clipped.state_domain.lower);
+  const State push(2e-3, 2e-2);
+  ASSERT_TRUE((push.array() < limit.array()).all()) << "limit " << limit.transpose();
+  const LoopTrace below = run_loop(model, clipped, 300, State::Zero(), 0.0, push);
+  const LoopTrace below_plain = run_loop(model, plain, 300, State::Zero(), 0.0, push);
+  EXPECT_EQ(below.model_bias.back(), below_plain.model_bias.back());
+  const int at = 40;
+  const double spike = 10.0 * limit(0);
+  const LoopTrace with = run_loop(model, clipped, 60, State::Zero(), 0.0, State::Zero(), 0, at, spike);
+  const LoopTrace without = run_loop(model, plain, 60, State::Zero(), 0.0, State::Zero(), 0, at, spike);
+  const double moved = std::fabs(with.model_bias[at](0) - with.model_bias[at - 1](0));
+  const double moved_plain = std::fabs(without.model_bias[at](0) - without.model_bias[at - 1](0));
+  std::printf("spike %.3g on z (limit %.3g): the bias moved %.3g clipped, %.3g without\n", spike, limit(0), moved,
+              moved_plain);
+  EXPECT_LE(moved, 0.3 * limit(0) * (1.0 + 1e-12));
+  EXPECT_GT(moved_plain, 5.0 * moved);
+}
+
 TEST(StateEstimator, AveragesSensorNoiseThroughTheModel) {
   const auto model = pinnpid_test::load_msd<double>();
   const auto off = base_settings(model);
