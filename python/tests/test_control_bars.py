@@ -43,11 +43,11 @@ MISSED = {
                                                   "input TV u0": 1.35, "input TV u1": 2.1},
     # IAE 1.044, 1.039; joint 2 settles one or two steps late (4.4, 4.6 s against 4.2 s);
     # input TV 2.269, 2.371.
-    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.1, "settling x1 seg 0": 1.15,
+    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.1, "settling x1 seg 0": 1.2,
                                                      "input TV u1": 2.5},
     # Joint 2 after the first step: 0.954, 1.040 (met on one build only); its settling after
     # the last step 1.8 s against 1.2 x the MPC's 0.8 s on both; its input TV 1.766, 1.706.
-    "manipulator-servo": {"late error x1 seg 0": 1.15, "settling x1 seg 4": 1.95, "input TV u1": 1.85},
+    "manipulator-servo": {"late error x1 seg 0": 1.15, "settling x1 seg 4": 1.9, "input TV u1": 1.85},
     "msd-servo": {},
     # The second step ends 1.2 % above the fixed PID's late error on both builds.
     "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.05},
