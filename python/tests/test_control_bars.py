@@ -6,14 +6,18 @@ A bar that is missed today, or met with less room than rounding can take, is nam
 largest value / bound accepted, so that a regression there fails too and a fix shows up as a bar
 to move into the met ones. Every other bar must be met.
 
-The accepted ratios come from two builds of the same code on one machine: the default one
-(-march=x86-64-v3, FMA contraction) and one without ISA flags (SSE2, no FMA), which differ only
-in rounding. On the MSD and the dc-motor every bar's value agrees to 1e-6; on the manipulator and
-the two tanks the optimiser's 100 Adam iterations per step amplify the rounding (the manipulator
-from [1, -1]: IAE 1.876 against 1.821, joint 2's input TV 1.94 against 1.68; the two tanks'
-third level step ends 0.170 against 0.085 cm off). Each ratio below is the larger of the two
-builds' value / bound plus their difference, rounded up to the next 0.05 that leaves at least
-0.01: the spread once more for a third build (another CPU, compiler or Eigen)."""
+The accepted ratios come from three builds of the same code on one machine, which differ only in
+rounding: the default (-march=x86-64-v3, FMA contraction), one without ISA flags (SSE2, no FMA)
+and one with -ffp-contract=off beside -march=x86-64-v3. On the MSD and the dc-motor every bar's
+value agrees to 1e-6 between them. On the manipulator and the two tanks the closed loop
+amplifies the rounding over its 100 optimiser iterations per step and its hundreds of steps:
+joint 2's input TV on manipulator-regulation 0.91, 0.81 and 1.90 x its bound, the two tanks'
+third level step 1.95, 0.98 and 5.09 x. Such values do not carry from one build to the next:
+their bounds below only catch a regression beyond what rounding alone does, and the timed table
+of docs/results.md is the evidence for them. Each
+ratio is the largest build's value / bound plus the builds' spread (largest - smallest),
+rounded up to the next 0.05 that leaves at least 0.01; a bar whose sum stays below 1 must be
+met."""
 from __future__ import annotations
 
 import importlib.util
@@ -30,28 +34,30 @@ spec.loader.exec_module(control_bars)
 
 ITERATIONS = 100  # per step, deterministic (as tools/control_bars.py --deterministic 100)
 
-# case -> {bar name prefix: the largest value / bound accepted}; the comments give the two
-# builds' value / bound (default build, build without ISA flags).
+# case -> {bar name prefix: the largest value / bound accepted}; the comments give the three
+# builds' value / bound (default, no ISA flags, no FMA contraction).
 MISSED = {
     # (P6) weighs e^2 and u^2, the tuned PID was chosen for IAE at the gain box's edge: 1.048,
-    # 1.047. Joint 2's input TV is met with 9 % and 19 % to spare: 0.914, 0.814.
-    "manipulator-regulation": {"IAE <= tuned": 1.1, "input TV u1": 1.05},
-    # The start's swing (the first five inputs of joint 2 alternate): IAE 1.200, 1.166; joint
-    # 2's settling 1.8 and 1.4 s against 1.2 x the MPC's 1.0 s; input TV 1.102, 1.205 (joint 1)
-    # and 1.834, 1.585 (joint 2).
-    "manipulator-regulation from [1, -1, 0, 0]": {"IAE <= tuned": 1.25, "settling x1 seg 0": 1.85,
-                                                  "input TV u0": 1.35, "input TV u1": 2.1},
-    # IAE 1.044, 1.039; joint 2 settles one or two steps late (4.4, 4.6 s against 4.2 s);
-    # input TV 2.269, 2.371.
+    # 1.047, 1.059. Joint 2's input TV 0.914, 0.814, 1.900.
+    "manipulator-regulation": {"IAE <= tuned": 1.1, "input TV u1": 3.0},
+    # The start's swing (the first five inputs of joint 2 alternate): IAE 1.200, 1.166, 1.208;
+    # joint 2's late error 0.53, 0.76, 0.66 (met on all three, not with the spread's room); its
+    # settling 1.8, 1.4, 1.4 s against 1.2 x the MPC's 1.0 s; input TV 1.102, 1.205, 1.152
+    # (joint 1) and 1.834, 1.585, 2.168 (joint 2).
+    "manipulator-regulation from [1, -1, 0, 0]": {"IAE <= tuned": 1.3, "late error x1 seg 0": 1.05,
+                                                  "settling x1 seg 0": 1.85, "input TV u0": 1.35,
+                                                  "input TV u1": 2.8},
+    # IAE 1.044, 1.039, 1.037; joint 2 settles one or two steps late (4.4, 4.6, 4.6 s against
+    # 4.2 s); input TV 2.269, 2.371, 2.932.
     "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.1, "settling x1 seg 0": 1.2,
-                                                     "input TV u1": 2.5},
-    # Joint 2 after the first step: 0.954, 1.040 (met on one build only); its settling after
-    # the last step 1.8 s against 1.2 x the MPC's 0.8 s on both; its input TV 1.766, 1.706.
-    "manipulator-servo": {"late error x1 seg 0": 1.15, "settling x1 seg 4": 1.9, "input TV u1": 1.85},
+                                                     "input TV u1": 3.65},
+    # Joint 2 after the first step: 0.954, 1.040, 0.628 (met on two builds); its settling after
+    # the last step 1.8, 1.8, 2.4 s against 1.2 x the MPC's 0.8 s; its input TV 1.766, 1.706, 2.351.
+    "manipulator-servo": {"late error x1 seg 0": 1.5, "settling x1 seg 4": 3.15, "input TV u1": 3.05},
     "msd-servo": {},
-    # The second step ends 1.2 % above the fixed PID's late error on both builds.
+    # The second step ends 1.2 % above the fixed PID's late error on all three builds.
     "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.05},
-    # Every bar, the Routh-Hurwitz margin included (min 0.0136, 0.0142).
+    # Every bar, the Routh-Hurwitz margin included (min 0.0136, 0.0142, 0.0123).
     "msd-servo-stable": {},
     "dc-motor-regulation": {},
     # IAE 1.043 against the tuned PID (the grid's gains 12, 0, 1.3 beat the model here).
@@ -61,11 +67,11 @@ MISSED = {
     # 20 ms, with more iterations, 0.86: docs/results.md).
     "dc-motor-servo": {"IAE <= tuned": 1.1},
     "dc-motor-servo from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
-    # The grid-tuned PID was chosen on this scenario for IAE: 1.080, 1.087. The third level step
-    # ends 1.947 and 0.977 x the SIMC PID's late error (0.17 and 0.085 cm).
-    "two-tank-levels": {"IAE <= tuned": 1.15, "late error x0 seg 2": 2.95},
+    # The grid-tuned PID was chosen on this scenario for IAE: 1.080, 1.087, 1.106. The first
+    # level step ends 0.41, 0.32, 0.85 x the SIMC PID's late error, the third 1.95, 0.98, 5.09 x.
+    "two-tank-levels": {"IAE <= tuned": 1.15, "late error x0 seg 0": 1.4, "late error x0 seg 2": 9.25},
     # The noisy branch's model bias learns the inflow in about 20 steps (100 s): IAE 2.828,
-    # 2.810; the late error after the inflow step 2.896, 0.863.
+    # 2.810, 2.806; the late error after the inflow step 2.896, 0.863, 0.992.
     "two-tank-disturbance": {"IAE <= tuned": 2.9, "late error x0 seg 1": 4.95},
 }
 
