@@ -584,12 +584,18 @@ class AdaptivePid {
   bool consistent(const State& measured) const noexcept {
     if (!(settings_.innovation_limit > Scalar(0))) return true;
     for (int i = 0; i < state_size(); ++i) {
-      const Scalar width = settings_.state_domain.upper(i) - settings_.state_domain.lower(i);
-      if (!std::isfinite(static_cast<double>(width))) continue;
+      const Scalar bound = innovation_bound(i);
+      if (!std::isfinite(static_cast<double>(bound))) continue;
       const Scalar innovation = measured(i) - prediction_(i) - disturbance_(i);
-      if (!(std::fabs(innovation) <= settings_.innovation_limit * width)) return false;
+      if (!(std::fabs(innovation) <= bound)) return false;
     }
     return true;
+  }
+
+  // The measurement monitor's limit on coordinate i's innovation, innovation_limit x the state
+  // box's width (not finite where the box is not: no check there); also the bias clip's.
+  Scalar innovation_bound(int i) const noexcept {
+    return settings_.innovation_limit * (settings_.state_domain.upper(i) - settings_.state_domain.lower(i));
   }
 
   // The state the step acts on; updates the output disturbance d and shifts the loaded
@@ -617,8 +623,7 @@ class AdaptivePid {
       }
       if (e.model_bias_clipped && settings_.innovation_limit > Scalar(0)) {
         for (int i = 0; i < state_size(); ++i) {
-          const Scalar limit =
-              settings_.innovation_limit * (settings_.state_domain.upper(i) - settings_.state_domain.lower(i));
+          const Scalar limit = innovation_bound(i);
           if (!std::isfinite(static_cast<double>(limit))) continue;
           const Scalar w = problem_.model_bias()(i);
           sample(i) = w + std::min(std::max(sample(i) - w, -limit), limit);

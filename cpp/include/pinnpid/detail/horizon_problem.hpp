@@ -49,7 +49,6 @@
 // add nothing to the adjoint).
 #pragma once
 
-#include <algorithm>
 #include <array>
 #include <cmath>
 #include <initializer_list>
@@ -175,17 +174,9 @@ class HorizonProblem {
     deadband_any_ = (deadband_.array() > Scalar(0)).any();
     integral_lower_ = settings.integral_lower;
     integral_upper_ = settings.integral_upper;
-    integral_clamped_ = false;
-    for (int i = 0; i < n(); ++i) {
-      if (std::isfinite(static_cast<double>(integral_lower_(i))) || std::isfinite(static_cast<double>(integral_upper_(i)))) {
-        integral_clamped_ = true;
-      }
-    }
+    integral_clamped_ = integral_lower_.array().isFinite().any() || integral_upper_.array().isFinite().any();
     rate_limit_ = settings.input_rate_limit;
-    rate_limited_ = false;
-    for (int i = 0; i < m(); ++i) {
-      if (std::isfinite(static_cast<double>(rate_limit_(i)))) rate_limited_ = true;
-    }
+    rate_limited_ = rate_limit_.array().isFinite().any();
     rate_scale_ = (settings.saturation_width * rate_limit_).cwiseMax(std::numeric_limits<Scalar>::min());
     back_calculation_ = settings.anti_windup && settings.anti_windup_strategy == AntiWindupStrategy::kBackCalculation &&
                         settings.gain_structure == GainStructure::kPerCoordinate;
@@ -403,9 +394,7 @@ class HorizonProblem {
         // The error integral's box, as in the applied law; the mask (1 inside, 0 where it
         // clamps) is d e_int_{j+1} / d(unclamped) for the adjoint.
         for (int i = 0; i < n(); ++i) {
-          const Scalar unclamped = ei_[s + 1](i);
-          ei_[s + 1](i) = std::min(std::max(unclamped, integral_lower_(i)), integral_upper_(i));
-          integral_mask_[s](i) = ei_[s + 1](i) == unclamped ? Scalar(1) : Scalar(0);
+          ei_[s + 1](i) = hard_clip(ei_[s + 1](i), integral_lower_(i), integral_upper_(i), &integral_mask_[s](i));
         }
       }
       e_[s + 1] = wrapped(reference_.col(j + 1) - x_[s + 1]);
