@@ -177,9 +177,12 @@ def parse_value(text: str) -> Any:
             values.append(p.lower() == "true")
             continue
         try:
-            values.append(float(p))
+            values.append(int(p))  # an integer option (horizon) refuses a float
         except ValueError:
-            values.append(p)
+            try:
+                values.append(float(p))
+            except ValueError:
+                values.append(p)
     return values[0] if len(values) == 1 else tuple(values)
 
 

@@ -306,7 +306,15 @@ def loop_metrics(result: dict) -> dict:
             "late_error": float(np.mean([e for c in coordinates for e in c["late_error"]]))}
 
 
+# The adaptive controller's horizon in every closed loop here: 20 steps, the scenarios' and the
+# offset-free preset's when docs/mismatch.md was measured (the preset's is 10 since,
+# docs/results.md), so that a rerun reproduces the page; the paper preset's is 20 anyway.
+ADAPTIVE_HORIZON = 20
+
+
 def closed_loop(case: Mismatch, controller: str, **options) -> dict:
+    if controller == "adaptive":
+        options.setdefault("horizon", ADAPTIVE_HORIZON)
     result = pinnpid.run_scenario(case.scenario, controller, deterministic=True,
                                   max_iterations=CLOSED_LOOP_ITERATIONS, **options)
     return result

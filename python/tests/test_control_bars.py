@@ -11,8 +11,8 @@ rounding: the default (-march=x86-64-v3, FMA contraction), one without ISA flags
 and one with -ffp-contract=off beside -march=x86-64-v3. On the MSD and the dc-motor every bar's
 value agrees to 1e-6 between them. On the manipulator and the two tanks the closed loop
 amplifies the rounding over its 100 optimiser iterations per step and its hundreds of steps:
-joint 2's input TV on manipulator-regulation 0.91, 0.81 and 1.90 x its bound, the two tanks'
-third level step 1.95, 0.98 and 5.09 x. Such values do not carry from one build to the next:
+joint 2's input TV on manipulator-regulation 0.93, 1.37 and 0.88 x its bound, the two tanks'
+third level step's late error 0.11, 0.50 and 0.56 x. Such values do not carry from one build to the next:
 their bounds below only catch a regression beyond what rounding alone does, and the timed table
 of docs/results.md is the evidence for them. Each
 ratio is the largest build's value / bound plus the builds' spread (largest - smallest),
@@ -37,42 +37,41 @@ ITERATIONS = 100  # per step, deterministic (as tools/control_bars.py --determin
 # case -> {bar name prefix: the largest value / bound accepted}; the comments give the three
 # builds' value / bound (default, no ISA flags, no FMA contraction).
 MISSED = {
-    # (P6) weighs e^2 and u^2, the tuned PID was chosen for IAE at the gain box's edge: 1.048,
-    # 1.047, 1.059. Joint 2's input TV 0.914, 0.814, 1.900.
-    "manipulator-regulation": {"IAE <= tuned": 1.1, "input TV u1": 3.0},
-    # The start's swing (the first five inputs of joint 2 alternate): IAE 1.200, 1.166, 1.208;
-    # joint 2's late error 0.53, 0.76, 0.66 (met on all three, not with the spread's room); its
-    # settling 1.8, 1.4, 1.4 s against 1.2 x the MPC's 1.0 s; input TV 1.102, 1.205, 1.152
-    # (joint 1) and 1.834, 1.585, 2.168 (joint 2).
-    "manipulator-regulation from [1, -1, 0, 0]": {"IAE <= tuned": 1.3, "late error x1 seg 0": 1.05,
-                                                  "settling x1 seg 0": 1.85, "input TV u0": 1.35,
-                                                  "input TV u1": 2.8},
-    # IAE 1.044, 1.039, 1.037; joint 2 settles one or two steps late (4.4, 4.6, 4.6 s against
-    # 4.2 s); input TV 2.269, 2.371, 2.932.
-    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.1, "settling x1 seg 0": 1.2,
-                                                     "input TV u1": 3.65},
-    # Joint 2 after the first step: 0.954, 1.040, 0.628 (met on two builds); its settling after
-    # the last step 1.8, 1.8, 2.4 s against 1.2 x the MPC's 0.8 s; its input TV 1.766, 1.706, 2.351.
-    "manipulator-servo": {"late error x1 seg 0": 1.5, "settling x1 seg 4": 3.15, "input TV u1": 3.05},
+    # (P6) weighs e^2 and u^2, the tuned PID was chosen for IAE at the gain box's edge: 1.056,
+    # 1.060, 1.057. Joint 2's input TV 0.927, 1.370, 0.879.
+    "manipulator-regulation": {"IAE <= tuned": 1.1, "input TV u1": 1.9},
+    # The start's swing: IAE 1.064, 1.086, 1.075; joint 1's settling 0.94, 0.83, 0.83 and joint
+    # 2's late error 0.95, 0.69, 0.45 (met on all three, not with the spread's room); joint 2's
+    # settling 1.2, 1.4, 1.4 s against 1.2 x the MPC's 1.0 s; its input TV 1.233, 1.206, 1.223.
+    "manipulator-regulation from [1, -1, 0, 0]": {"IAE <= tuned": 1.15, "settling x0 seg 0": 1.1,
+                                                  "late error x1 seg 0": 1.5, "settling x1 seg 0": 1.35,
+                                                  "input TV u1": 1.3},
+    # IAE 1.033 on all three; joint 2 settles two steps late (4.6 s against 4.2 s); input TV
+    # 2.598, 2.692, 2.628.
+    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.05, "settling x1 seg 0": 1.15,
+                                                     "input TV u1": 2.8},
+    # Joint 2's settling after the last step 0.8, 1.4, 0.8 s against 1.2 x the MPC's 0.96, 0.96,
+    # 0.72 s (the MPC's moves with rounding too; met on one build); its input TV 1.752, 2.031, 1.723.
+    "manipulator-servo": {"settling x1 seg 4": 2.1, "input TV u1": 2.35},
     "msd-servo": {},
-    # The second step ends 1.2 % above the fixed PID's late error on all three builds.
-    "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.05},
-    # Every bar, the Routh-Hurwitz margin included (min 0.0136, 0.0142, 0.0123).
+    "msd-servo from [0.8, 0]": {},
+    # Every bar, the Routh-Hurwitz margin included (min 0.0130, 0.0123, 0.0137).
     "msd-servo-stable": {},
     "dc-motor-regulation": {},
-    # IAE 1.043 against the tuned PID (the grid's gains 12, 0, 1.3 beat the model here).
+    # IAE 1.055 against the tuned PID (the grid's gains 12, 0, 1.3 beat the model here).
     "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
     "dc-motor-regulation from [-1.5, 0, 0, 0]": {},
-    # At 100 iterations per step the servo's IAE is 1.040 and 1.053 of the tuned PID's (timed at
-    # 20 ms, with more iterations, 0.86: docs/results.md).
-    "dc-motor-servo": {"IAE <= tuned": 1.1},
+    # At 100 iterations per step the servo's IAE is 1.034 and 1.054 of the tuned PID's (timed at
+    # 20 ms, with more iterations, 0.85: docs/results.md).
+    "dc-motor-servo": {"IAE <= tuned": 1.05},
     "dc-motor-servo from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
-    # The grid-tuned PID was chosen on this scenario for IAE: 1.080, 1.087, 1.106. The first
-    # level step ends 0.41, 0.32, 0.85 x the SIMC PID's late error, the third 1.95, 0.98, 5.09 x.
-    "two-tank-levels": {"IAE <= tuned": 1.15, "late error x0 seg 0": 1.4, "late error x0 seg 2": 9.25},
-    # The noisy branch's model bias learns the inflow in about 20 steps (100 s): IAE 2.828,
-    # 2.810, 2.806; the late error after the inflow step 2.896, 0.863, 0.992.
-    "two-tank-disturbance": {"IAE <= tuned": 2.9, "late error x0 seg 1": 4.95},
+    # The grid-tuned PID was chosen on this scenario for IAE: 1.058, 1.044, 1.040. The third
+    # level step ends 0.11, 0.50, 0.56 x the SIMC PID's late error (met, not with the room).
+    "two-tank-levels": {"IAE <= tuned": 1.1, "late error x0 seg 2": 1.05},
+    # The noisy branch's model bias learns the inflow in about 20 steps (100 s): IAE 2.800, 2.800,
+    # 2.799; the late error after the inflow step 8.59, 8.61, 8.61 x the SIMC PID's (0.12 cm
+    # against 0.014; with the horizon of 20 it was 2.90, 0.86, 0.99 x).
+    "two-tank-disturbance": {"IAE <= tuned": 2.85, "late error x0 seg 1": 8.65},
 }
 
 

@@ -116,7 +116,7 @@ class AdaptiveLoop : public LoopController {
       : model_(std::make_unique<PinnModel<Net>>(std::move(model))) {
     auto s = model_->default_settings();
     s.state_weight = sc.state_weight;
-    s.terminal_weight = sc.state_weight;
+    s.terminal_weight = (options.terminal_weight == 0.0 ? 1.0 : options.terminal_weight) * sc.state_weight;
     s.input_weight = sc.input_weight;
     s.input_box.lower = sc.input_lower;
     s.input_box.upper = sc.input_upper;
@@ -634,6 +634,10 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   if (options.preset == "paper" || options.controller != "adaptive") return options;
   if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
   if (options.regularization < 0.0) options.regularization = 1e-3;
+  // 10 steps instead of the scenario's 20: more bars met at 100 deterministic iterations (10
+  // steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each iteration costs
+  // half as much (docs/results.md).
+  if (options.horizon <= 0) options.horizon = 10;
   if (options.estimator_state_gain < 0.0) {
     const double noise = options.noise >= 0.0 ? options.noise : sc.noise;
     options.estimator_state_gain = noise > 0.0 ? 0.05 : 1.0;
@@ -734,6 +738,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"input_rate_limit", std::to_string(options.input_rate_limit)},
                      {"error_deadband", std::to_string(options.error_deadband)},
                      {"error_penalty_width", std::to_string(options.error_penalty_width) + " x box half-width"},
+                     {"terminal_weight", std::to_string(options.terminal_weight == 0.0 ? 1.0 : options.terminal_weight) + " x Q"},
                      {"barrier", options.barrier_rho_start > 0.0 ? std::to_string(options.barrier_rho_start) + "," +
                                                                         std::to_string(options.barrier_rho_end)
                                                                   : "default"},

@@ -47,7 +47,7 @@ struct RunOptions {
   // Applies to the adaptive controller only. "offset-free" (the default: it meets more of the
   // control-quality bars than "paper" at 20 ms and at 2 ms, docs/results.md) fills what is not
   // given with the formulation of issue 15: input-rate S = 3000 R (30 on the manipulator and
-  // the MSD), mu = 1e-3, and the state estimator chosen by the declared sensor noise: none ->
+  // the MSD), mu = 1e-3, a horizon of 10 steps, and the state estimator chosen by the declared sensor noise: none ->
   // state gain 1 with the model bias (0.3), which removes the model's own bias; noisy -> state
   // gain 0.05, which averages the noise through the model, with the model bias (0.05) learnt
   // from consecutive measurements (an output disturbance cannot stand for an inflow into a
@@ -65,7 +65,7 @@ struct RunOptions {
   std::string gain_schedule = "per-step";      // held | per-step | one-step-ahead
   std::string derivative = "error-difference";  // error-difference | velocity-error
   std::string quadrature = "trapezoid";        // trapezoid | simpson
-  int horizon = -1;                             // < 0: the scenario's
+  int horizon = -1;                             // < 0: the preset's (offset-free: 10), else the scenario's
   double regularization = -1.0;                 // mu of Theta; < 0: the scenario's
   // The terms beyond the paper (AdaptivePidSettings): S on every input, the centre of Theta
   // (zero | initial | last | fixed | tuned: initial gains = the scenario's fixed or tuned PID
@@ -99,6 +99,10 @@ struct RunOptions {
   // on the controlled coordinates, as a fraction of each one's state-box half-width (so that
   // one value carries over between plants); 0: the quadratic e'Q e.
   double error_penalty_width = 0.0;
+  // Q_T, the terminal error weight of (P6), as a multiple of the scenario's Q (the
+  // stage weight); 0: Q_T = Q, the paper's (negative or NaN: refused by the controller). The
+  // MPC baselines keep Q_T = Q.
+  double terminal_weight = 0.0;
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;
