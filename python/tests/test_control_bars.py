@@ -12,10 +12,9 @@ and one with -ffp-contract=off beside -march=x86-64-v3. On the MSD and the dc-mo
 value agrees to 1e-6 between them. On the manipulator and the two tanks the closed loop
 amplifies the rounding over its 100 optimiser iterations per step and its hundreds of steps:
 joint 2's input TV on manipulator-regulation 0.93, 1.37 and 0.88 x its bound, the two tanks'
-third level step's late error 0.11, 0.50 and 0.56 x. Such values do not carry from one build to the next:
-their bounds below only catch a regression beyond what rounding alone does, and the timed table
-of docs/results.md is the evidence for them. Each
-ratio is the largest build's value / bound plus the builds' spread (largest - smallest),
+third level step's late error 0.11, 0.50 and 0.56 x. Such values do not carry from one build to
+the next: their bounds below only catch a regression beyond what rounding alone does, and the
+timed table of docs/results.md is the evidence for them. Each ratio is the largest build's value / bound plus the builds' spread (largest - smallest),
 rounded up to the next 0.05 that leaves at least 0.01; a bar whose sum stays below 1 must be
 met."""
 from __future__ import annotations

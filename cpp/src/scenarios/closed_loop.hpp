@@ -47,12 +47,12 @@ struct RunOptions {
   // Applies to the adaptive controller only. "offset-free" (the default: it meets more of the
   // control-quality bars than "paper" at 20 ms and at 2 ms, docs/results.md) fills what is not
   // given with the formulation of issue 15: input-rate S = 3000 R (30 on the manipulator and
-  // the MSD), mu = 1e-3, a horizon of 10 steps, and the state estimator chosen by the declared sensor noise: none ->
-  // state gain 1 with the model bias (0.3), which removes the model's own bias; noisy -> state
-  // gain 0.05, which averages the noise through the model, with the model bias (0.05) learnt
-  // from consecutive measurements (an output disturbance cannot stand for an inflow into a
-  // tank, which integrates it). "paper": the paper's (P6) with this project's per-step gains and
-  // mu = 0.01, nothing filled in (the reproduction tables).
+  // the MSD), mu = 1e-3, a horizon of 10 steps, and the state estimator chosen by the declared
+  // sensor noise: none -> state gain 1 with the model bias (0.3), which removes the model's own
+  // bias; noisy -> state gain 0.05, which averages the noise through the model, with the model
+  // bias (0.05) learnt from consecutive measurements (an output disturbance cannot stand for an
+  // inflow into a tank, which integrates it). "paper": the paper's (P6) with this project's
+  // per-step gains and mu = 0.01, nothing filled in (the reproduction tables).
   std::string preset = "offset-free";
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
   Eigen::VectorXd x0;                   // empty: the scenario's
