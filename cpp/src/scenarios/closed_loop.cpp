@@ -116,7 +116,7 @@ class AdaptiveLoop : public LoopController {
       : model_(std::make_unique<PinnModel<Net>>(std::move(model))) {
     auto s = model_->default_settings();
     s.state_weight = sc.state_weight;
-    s.terminal_weight = (options.terminal_weight == 0.0 ? 1.0 : options.terminal_weight) * sc.state_weight;
+    s.terminal_weight = options.terminal_weight * sc.state_weight;
     s.input_weight = sc.input_weight;
     s.input_box.lower = sc.input_lower;
     s.input_box.upper = sc.input_upper;
@@ -738,7 +738,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"input_rate_limit", std::to_string(options.input_rate_limit)},
                      {"error_deadband", std::to_string(options.error_deadband)},
                      {"error_penalty_width", std::to_string(options.error_penalty_width) + " x box half-width"},
-                     {"terminal_weight", std::to_string(options.terminal_weight == 0.0 ? 1.0 : options.terminal_weight) + " x Q"},
+                     {"terminal_weight", std::to_string(options.terminal_weight) + " x Q"},
                      {"barrier", options.barrier_rho_start > 0.0 ? std::to_string(options.barrier_rho_start) + "," +
                                                                         std::to_string(options.barrier_rho_end)
                                                                   : "default"},

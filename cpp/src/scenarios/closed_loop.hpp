@@ -99,10 +99,10 @@ struct RunOptions {
   // on the controlled coordinates, as a fraction of each one's state-box half-width (so that
   // one value carries over between plants); 0: the quadratic e'Q e.
   double error_penalty_width = 0.0;
-  // Q_T, the terminal error weight of (P6), as a multiple of the scenario's Q (the
-  // stage weight); 0: Q_T = Q, the paper's (negative or NaN: refused by the controller). The
-  // MPC baselines keep Q_T = Q.
-  double terminal_weight = 0.0;
+  // Q_T, the terminal error weight of (P6), as a multiple of the scenario's Q (the stage
+  // weight); 1: Q_T = Q, the paper's (negative or NaN: refused by the controller). The MPC
+  // baselines keep Q_T = Q.
+  double terminal_weight = 1.0;
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;
