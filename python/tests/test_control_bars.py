@@ -67,10 +67,11 @@ MISSED = {
     # The grid-tuned PID was chosen on this scenario for IAE: 1.058, 1.044, 1.040. The third
     # level step ends 0.11, 0.50, 0.56 x the SIMC PID's late error (met, not with the room).
     "two-tank-levels": {"IAE <= tuned": 1.1, "late error x0 seg 2": 1.05},
-    # The noisy branch's model bias learns the inflow in about 20 steps (100 s): IAE 2.800, 2.800,
-    # 2.799; the late error after the inflow step 8.59, 8.61, 8.61 x the SIMC PID's (0.12 cm
-    # against 0.014; with the horizon of 20 it was 2.90, 0.86, 0.99 x).
-    "two-tank-disturbance": {"IAE <= tuned": 2.85, "late error x0 seg 1": 8.65},
+    # The bias's change detector follows the inflow (without it 2.80 x), but the 50 s horizon
+    # sees little of the upper tank's lag and the level undershoots (IAE 163 at the horizon of
+    # 20): IAE 1.278, 1.274, 1.275; the late error after the inflow step 2.60, 2.63, 2.67 x the
+    # SIMC PID's (0.037 cm against 0.014).
+    "two-tank-disturbance": {"IAE <= tuned": 1.3, "late error x0 seg 1": 2.75},
 }
 
 

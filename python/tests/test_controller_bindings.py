@@ -160,6 +160,13 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
     assert detector["metrics"]["settings"]["estimator"] == "0.050000,0.000000,0.050000,0.500000 jump 6.000000,measurements"
     with pytest.raises(ValueError, match="bias_jump must be positive"):
         pinnpid.run_scenario("msd-servo", controller="adaptive", bias_jump=0.0)
+    # Gated by the measurement monitor: what the offset-free preset uses on a noisy plant.
+    gated = "0.050000,0.000000,0.050000,0.500000 on flag,measurements"
+    assert pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                                estimator=(0.05, 0.0, 0.05, 0.5), bias_from_measurements=True,
+                                bias_jump_needs_flag=True)["metrics"]["settings"]["estimator"] == gated
+    preset = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5)
+    assert preset["metrics"]["settings"]["estimator"] == gated
 
 
 def test_the_model_bias_is_learnt_from_the_innovation() -> None:

@@ -582,14 +582,18 @@ class AdaptivePid {
 
   // Whether `measured` agrees with prediction_ (plus the estimated output disturbance).
   bool consistent(const State& measured) const noexcept {
-    if (!(settings_.innovation_limit > Scalar(0))) return true;
     for (int i = 0; i < state_size(); ++i) {
-      const Scalar bound = innovation_bound(i);
-      if (!std::isfinite(static_cast<double>(bound))) continue;
-      const Scalar innovation = measured(i) - prediction_(i) - disturbance_(i);
-      if (!(std::fabs(innovation) <= bound)) return false;
+      if (flagged(measured, i)) return false;
     }
     return true;
+  }
+
+  // Whether the measurement monitor flags coordinate i of `measured` against prediction_.
+  bool flagged(const State& measured, int i) const noexcept {
+    if (!(settings_.innovation_limit > Scalar(0))) return false;
+    const Scalar bound = innovation_bound(i);
+    if (!std::isfinite(static_cast<double>(bound))) return false;
+    return !(std::fabs(measured(i) - prediction_(i) - disturbance_(i)) <= bound);
   }
 
   // The measurement monitor's limit on coordinate i's innovation, innovation_limit x the state
@@ -629,8 +633,16 @@ class AdaptivePid {
           sample(i) = w + std::min(std::max(sample(i) - w, -limit), limit);
         }
       }
+      // The change detector's gate (model_bias_jump_needs_flag): open where the monitor flags
+      // the coordinate or does not check it.
+      typename Tracker::Flags may_jump = Tracker::Flags::Constant(state_size(), true);
+      if (e.model_bias_jump_needs_flag && settings_.innovation_limit > Scalar(0)) {
+        for (int i = 0; i < state_size(); ++i) {
+          may_jump(i) = !std::isfinite(static_cast<double>(innovation_bound(i))) || flagged(measured, i);
+        }
+      }
       bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
-                           e.model_bias_jump);
+                           e.model_bias_jump, may_jump);
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
     } else {
       state = measured - disturbance_;
@@ -948,7 +960,8 @@ class AdaptivePid {
   // The last measurement and the model's prediction from it (model_bias_from_measurements).
   State measured_previous_;
   typename Model::Output measured_prediction_;
-  detail::ModelBiasTracker<State> bias_tracker_;  // w's update (and its change detector)
+  using Tracker = detail::ModelBiasTracker<State>;
+  Tracker bias_tracker_;  // w's update (and its change detector)
   InputVector input_previous_;
   InputVector output_previous_;
   GainVector last_good_gains_;

@@ -160,8 +160,16 @@ struct BarrierSettings {
 // model_bias_jump times the running RMS of their difference, w takes the fast average's value
 // (detail/model_bias_tracker.hpp). So a small model_bias_gain averages the noise out of w at
 // rest, and a load or an inflow that appears during operation is followed at the fast gain
-// (measured on two-tank-disturbance: docs/results.md; not in the default preset, since it also
-// follows a persistent error that moves with the operating point).
+// (measured on two-tank-disturbance: docs/results.md). Alone it also follows a persistent error
+// that moves with the operating point; model_bias_jump_needs_flag keeps it from that.
+//
+// model_bias_jump_needs_flag: the detector's jump also needs the measurement monitor to flag
+// that coordinate (its innovation beyond innovation_limit x the state box's width), so w jumps
+// only where the measurements leave the model's prediction by more than the monitor allows (a
+// persistent error counts as its innovation builds up: with state_gain L it grows towards the
+// error / L); an operating-point dependent model error at the noise's scale is left to the slow
+// average (measured on dc-motor-servo and two-tank-disturbance: docs/results.md). Coordinates
+// the monitor does not check (innovation_limit 0, an infinite box) are not gated.
 //
 // model_bias_clipped: each coordinate's sample enters w at most the measurement monitor's limit
 // (innovation_limit x the state box's width) away from w, so that a stuck sensor or a spike,
@@ -185,6 +193,7 @@ struct StateEstimatorSettings {
   bool model_bias_from_measurements = false;
   StateVector model_bias_fast_gain = StateVector::Zero(state_size_);
   Scalar model_bias_jump = Scalar(4);
+  bool model_bias_jump_needs_flag = false;
   bool model_bias_clipped = false;
 };
 

@@ -250,6 +250,7 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_model_bias_from_measurements") s.estimator.model_bias_from_measurements = py::cast<bool>(v);
     else if (key == "estimator_model_bias_fast_gain") s.estimator.model_bias_fast_gain = vector_from(v, n_, key);
     else if (key == "estimator_model_bias_jump") s.estimator.model_bias_jump = real();
+    else if (key == "estimator_model_bias_jump_needs_flag") s.estimator.model_bias_jump_needs_flag = py::cast<bool>(v);
     else if (key == "estimator_model_bias_clipped") s.estimator.model_bias_clipped = py::cast<bool>(v);
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, n_, key);
@@ -369,6 +370,8 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.estimator_bias_from_measurements = py::cast<bool>(value);
     } else if (key == "bias_clip") {
       options.estimator_bias_clipped = py::cast<bool>(value);
+    } else if (key == "bias_jump_needs_flag") {
+      options.estimator_bias_jump_needs_flag = py::cast<bool>(value);
     } else if (key == "bias_jump") {
       options.estimator_model_bias_jump = py::cast<double>(value);
       if (!(options.estimator_model_bias_jump > 0.0)) throw py::value_error("run_scenario: bias_jump must be positive");
@@ -505,7 +508,7 @@ void bind_controller(py::module_& mod) {
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, carry_adam_moments, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), terminal_weight (x Q), gains, barrier, "
-          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_clip, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
+          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");
   mod.def(

@@ -170,6 +170,7 @@ class AdaptiveLoop : public LoopController {
       s.estimator.model_bias_fast_gain.setZero();
       for (int i : sc.controlled) s.estimator.model_bias_fast_gain(i) = options.estimator_model_bias_fast_gain;
       if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
+      s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag;
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
       s.estimator.model_bias_clipped = options.estimator_bias_clipped;
     }
@@ -644,6 +645,13 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
     options.estimator_disturbance_gain = 0.0;
     options.estimator_model_bias_gain = noise > 0.0 ? 0.05 : 0.3;
     options.estimator_bias_from_measurements = noise > 0.0;
+    // With noise the slow bias gain takes ~20 steps to learn a load or an inflow; the change
+    // detector follows one at 0.5 where the monitor flags the measurements (two-tank-disturbance
+    // IAE 211 against 462; no other case changes: docs/results.md).
+    if (noise > 0.0) {
+      options.estimator_model_bias_fast_gain = 0.5;
+      options.estimator_bias_jump_needs_flag = true;
+    }
   }
   return options;
 }
@@ -750,7 +758,8 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                                   ? "," + std::to_string(options.estimator_model_bias_fast_gain) +
                                                         (options.estimator_model_bias_jump > 0.0
                                                              ? " jump " + std::to_string(options.estimator_model_bias_jump)
-                                                             : "")
+                                                             : "") +
+                                                        (options.estimator_bias_jump_needs_flag ? " on flag" : "")
                                                   : "") +
                                              (options.estimator_bias_from_measurements ? ",measurements" : "") +
                                              (options.estimator_bias_clipped ? ",clipped" : "")

@@ -76,8 +76,10 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.estimator.state_gain.setConstant(0.5);
       settings.estimator.disturbance_gain.setConstant(0.1);
       settings.estimator.model_bias_gain.setConstant(0.1);
-      // Variant 6 with the bias's change detector and its clipped samples too.
-      settings.estimator.model_bias_fast_gain.setConstant(variant == 6 ? 0.5f : 0.0f);
+      // Variant 6 with the bias's change detector and its clipped samples too, variant 2 with the
+      // detector gated by the measurement monitor.
+      settings.estimator.model_bias_fast_gain.setConstant(variant == 2 || variant == 6 ? 0.5f : 0.0f);
+      settings.estimator.model_bias_jump_needs_flag = variant == 2;
       settings.estimator.model_bias_clipped = variant == 6;
       // The PID block: setpoint weights, and feed-forward, manual mode and external gains below.
       settings.setpoint_weight.setConstant(variant == 4 ? 0.5f : 1.0f);

@@ -225,6 +225,47 @@ TEST(StateEstimator, ModelBiasChangeDetectorFollowsAStepAndAveragesAtRest) {
   for (std::size_t k = 0; k < b.input.size(); ++k) ASSERT_TRUE(b.model_bias[k].allFinite()) << "step " << k;
 }
 
+// model_bias_jump_needs_flag: a change whose innovation stays within the measurement monitor's
+// limit is left to the slow average (the bias bit for bit that of the detector-free estimator,
+// where the ungated detector jumps), one beyond it is followed at once as without the gate.
+// With the state gain L the innovation of a persistent push p grows towards p / L (the
+// estimate lags behind it), so the small push is 0.2 L x the limit; noise-free, so that the
+// ungated detector's band (the noise's spread) lets it jump even there.
+TEST(StateEstimator, GatedModelBiasJumpFollowsOnlyAChangeTheMonitorFlags) {
+  const auto model = pinnpid_test::load_msd<double>();
+  const double state_gain = 0.05;
+  auto slow = estimator_settings(model, state_gain, 0.0);
+  slow.estimator.model_bias_gain.setConstant(0.05);
+  slow.estimator.model_bias_from_measurements = true;
+  auto ungated = slow;
+  ungated.estimator.model_bias_fast_gain.setConstant(0.3);
+  auto gated = ungated;
+  gated.estimator.model_bias_jump_needs_flag = true;
+  const State limit = gated.innovation_limit * (gated.state_domain.upper - gated.state_domain.lower);
+  const int from = 150;
+  const std::size_t after = from + 10;
+  const State small = 0.2 * state_gain * limit, large = 3.0 * limit;
+  const LoopTrace small_slow = run_loop(model, slow, 200, State::Zero(), 0.0, small, from);
+  const LoopTrace small_ungated = run_loop(model, ungated, 200, State::Zero(), 0.0, small, from);
+  const LoopTrace small_gated = run_loop(model, gated, 200, State::Zero(), 0.0, small, from);
+  const LoopTrace large_ungated = run_loop(model, ungated, 200, State::Zero(), 1e-3, large, from);
+  const LoopTrace large_gated = run_loop(model, gated, 200, State::Zero(), 1e-3, large, from);
+  std::printf("monitor's limit (%.3g, %.3g); bias 10 steps after a push of 0.2 L x it: slow %.4g, ungated %.4g, gated "
+              "%.4g (of %.4g on z); after 3 x it: ungated %.4g, gated %.4g (of %.4g)\n",
+              limit(0), limit(1), small_slow.model_bias[after](0), small_ungated.model_bias[after](0),
+              small_gated.model_bias[after](0), small(0), large_ungated.model_bias[after](0),
+              large_gated.model_bias[after](0), large(0));
+  for (std::size_t k = 0; k < small_gated.model_bias.size(); ++k) {
+    ASSERT_EQ(small_gated.model_bias[k], small_slow.model_bias[k]) << "step " << k;
+  }
+  EXPECT_GT(small_ungated.model_bias[after](0), 0.75 * small(0));
+  EXPECT_LT(small_slow.model_bias[after](0), 0.6 * small(0));
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_GT(large_gated.model_bias[after](i), 0.75 * large(i)) << "coordinate " << i;
+    EXPECT_GT(large_ungated.model_bias[after](i), 0.75 * large(i)) << "coordinate " << i;
+  }
+}
+
 // Sensor noise is averaged through the model: the estimate is closer to the truth than the
 // measurement, and the applied input varies less than on the raw measurement.
 // model_bias_clipped: a sample enters the bias at most the measurement monitor's limit

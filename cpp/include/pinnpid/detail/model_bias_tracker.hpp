@@ -7,19 +7,23 @@
 // fast average w_f of the same error runs beside it; while they agree within `jump` times the
 // spread of w_f - w (its running mean square) w stays the slow average, and when they do not, a
 // change has happened and w takes w_f's value. The spread is the mean of (w_f - w)^2 over the
-// updates so far, then an average at the slow gain, and is not updated on a jump (a change
-// must not widen the band that detects it); no jump during the first 1 / gain updates, while
-// the spread is still an average of a few samples.
+// updates so far, then an average at the slow gain, and is not updated while the two are apart
+// (a change must not widen the band that detects it); no jump during the first 1 / gain
+// updates, while the spread is still an average of a few samples.
 //
-// What it cannot tell apart: a real change from a persistent error that moves with the
+// What the band cannot tell apart: a real change from a persistent error that moves with the
 // operating point (the model's prediction from noisy measurements through a nonlinear term,
 // such as the dc-motor's friction, is biased by an amount that depends on the speed); it
-// follows both. Measured in docs/results.md ("The model bias's change detector").
+// follows both. So the caller can gate each coordinate's jump (`may_jump`: AdaptivePid passes
+// the measurement monitor's flags, StateEstimatorSettings::model_bias_jump_needs_flag).
+// Measured in docs/results.md ("The model bias's change detector").
 //
 // Allocation-free and noexcept: the controller's per-step state, as the other estimator state.
 #pragma once
 
 #include <cmath>
+
+#include <Eigen/Core>
 
 namespace pinnpid::detail {
 
@@ -27,6 +31,8 @@ template <class State>
 class ModelBiasTracker {
  public:
   using Scalar = typename State::Scalar;
+  // One flag per coordinate, in State's storage (no heap for a fixed capacity).
+  using Flags = Eigen::Matrix<bool, State::RowsAtCompileTime, 1, Eigen::ColMajor, State::MaxRowsAtCompileTime, 1>;
 
   void reset(int n) noexcept {
     fast_.setZero(n);
@@ -34,8 +40,10 @@ class ModelBiasTracker {
     updates_ = 0;
   }
 
-  // One update of `bias` from this step's model error `sample` (its target: w -> sample).
-  void update(State& bias, const State& sample, const State& gain, const State& fast_gain, Scalar jump) noexcept {
+  // One update of `bias` from this step's model error `sample` (its target: w -> sample); a
+  // coordinate jumps only where `may_jump` is set.
+  void update(State& bias, const State& sample, const State& gain, const State& fast_gain, Scalar jump,
+              const Flags& may_jump) noexcept {
     if (updates_ < kMaxUpdates) ++updates_;
     const Scalar count = Scalar(updates_);
     for (int i = 0; i < bias.size(); ++i) {
@@ -45,7 +53,7 @@ class ModelBiasTracker {
       const Scalar apart = fast_(i) - bias(i);
       const bool warm = count * gain(i) >= Scalar(1);
       if (warm && apart * apart > jump * jump * spread_(i)) {
-        bias(i) = fast_(i);
+        if (may_jump(i)) bias(i) = fast_(i);
       } else {
         const Scalar rate = std::fmax(gain(i), Scalar(1) / count);
         spread_(i) += rate * (apart * apart - spread_(i));
