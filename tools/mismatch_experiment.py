@@ -28,7 +28,9 @@ data carry 3 % sensor noise. Steps:
    is not retrained: IAE, recovery time and the controller's statuses against the fixed PID.
 Every piece is cached under --out (logs .npz, models .pinn with their training report, each
 evaluation .json): a rerun does only what is missing, and a killed training resumes from its
-checkpoint. Prints the markdown tables of docs/mismatch.md and writes one figure per plant.
+checkpoint. A cached evaluation does not know the controller it ran: after a change of a preset,
+delete `eval/*-loop-PRESET.json` and `online.json` (the models and logs stay valid). Prints the
+markdown tables of docs/mismatch.md and writes one figure per plant.
 """
 from __future__ import annotations
 
@@ -306,18 +308,9 @@ def loop_metrics(result: dict) -> dict:
             "late_error": float(np.mean([e for c in coordinates for e in c["late_error"]]))}
 
 
-# The adaptive controller's horizon in every closed loop here: 20 steps, the scenarios' and the
-# offset-free preset's when docs/mismatch.md was measured (the preset's is 10 since,
-# docs/results.md), so that a rerun reproduces the page; the paper preset's is 20 anyway.
-ADAPTIVE_HORIZON = 20
-
-
 def closed_loop(case: Mismatch, controller: str, **options) -> dict:
-    if controller == "adaptive":
-        options.setdefault("horizon", ADAPTIVE_HORIZON)
-    result = pinnpid.run_scenario(case.scenario, controller, deterministic=True,
-                                  max_iterations=CLOSED_LOOP_ITERATIONS, **options)
-    return result
+    return pinnpid.run_scenario(case.scenario, controller, deterministic=True,
+                                max_iterations=CLOSED_LOOP_ITERATIONS, **options)
 
 
 def cached(path: Path, compute, valid=lambda value: True) -> dict:
@@ -364,10 +357,10 @@ def online_rows(case: Mismatch) -> list[tuple[str, str, dict]]:
             # learns a persistent model error such as the change (docs/results.md, the two tanks).
             ("adaptive, paper + model bias", "adaptive", {"preset": "paper", "estimator": (1.0, 0.0, 0.3)})]
     if info["noise"] > 0:
-        # The offset-free preset's noisy-sensor estimator with the bias's change detector
-        # (fast gain 0.5; docs/results.md, "The model bias's change detector").
-        rows.append(("adaptive, offset-free + bias change detector", "adaptive",
-                     {"estimator": (0.05, 0.0, 0.05, 0.5), "bias_from_measurements": True}))
+        # The offset-free preset's noisy-sensor estimator without the bias's change detector
+        # (docs/results.md, "The model bias's change detector").
+        rows.append(("adaptive, offset-free without the bias's change detector", "adaptive",
+                     {"estimator": (0.05, 0.0, 0.05), "bias_from_measurements": True}))
     return rows
 
 

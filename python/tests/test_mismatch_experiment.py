@@ -139,9 +139,9 @@ def test_a_cached_piece_is_recomputed_where_it_is_not_valid(tmp_path) -> None:
     assert len(calls) == 2
 
 
-def test_the_online_mismatch_adds_the_change_detector_on_noisy_plants_only() -> None:
+def test_the_online_mismatch_shows_the_preset_without_its_change_detector_on_noisy_plants_only() -> None:
     labels = {name: [label for label, _, _ in mismatch.online_rows(case)] for name, case in mismatch.MISMATCH.items()
               if name in pinnpid.BUILTIN_PLANTS}
     for name, rows in labels.items():
         noisy = pinnpid.scenario_info(mismatch.MISMATCH[name].scenario)["noise"] > 0
-        assert ("adaptive, offset-free + bias change detector" in rows) == noisy, name
+        assert ("adaptive, offset-free without the bias's change detector" in rows) == noisy, name
