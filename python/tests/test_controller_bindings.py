@@ -191,6 +191,12 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     assert plain["metrics"]["settings"]["adam_moments"] == "reset"  # every step, the paper's m = v = 0
     clipped = pinnpid.run_scenario("msd-servo", "adaptive", estimator=(1, 0, 0.3), bias_clip=True, **base)
     assert clipped["metrics"]["settings"]["estimator"].endswith(",clipped")
+    # The offset-free preset clips on a noise-free plant unless told not to.
+    short = {"deterministic": True, "max_iterations": 2}
+    assert pinnpid.run_scenario("manipulator-regulation", "adaptive", **short)["metrics"]["settings"]["estimator"] \
+        == "1.000000,0.000000,0.300000,clipped"
+    assert pinnpid.run_scenario("manipulator-regulation", "adaptive", bias_clip=False,
+                                **short)["metrics"]["settings"]["estimator"] == "1.000000,0.000000,0.300000"
     assert plain["metrics"]["settings"]["error_penalty_width"] == "0.000000 x box half-width"  # quadratic
     assert plain["metrics"]["settings"]["terminal_weight"] == "1.000000 x Q"  # Q_T = Q, the paper's
     with pytest.raises(ValueError, match="Q, Q_T and R must be finite and non-negative"):

@@ -172,7 +172,7 @@ class AdaptiveLoop : public LoopController {
       if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
       s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag;
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
-      s.estimator.model_bias_clipped = options.estimator_bias_clipped;
+      s.estimator.model_bias_clipped = options.estimator_bias_clipped.value_or(false);
     }
     model_->check_fits(s);
     pid_ = std::make_unique<Controller>(model_->net, s, constraint);
@@ -651,6 +651,11 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
     if (noise > 0.0) {
       options.estimator_model_bias_fast_gain = 0.5;
       options.estimator_bias_jump_needs_flag = true;
+    } else {
+      // Without noise the bias's gain 0.3 would take a stuck sensor or a spike with it; a
+      // clipped sample cannot (fault recoveries in docs/reliability.md). With noise the clip
+      // would slow the change detector, which learns the same samples.
+      if (!options.estimator_bias_clipped) options.estimator_bias_clipped = true;
     }
   }
   return options;
@@ -762,7 +767,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                                         (options.estimator_bias_jump_needs_flag ? " on flag" : "")
                                                   : "") +
                                              (options.estimator_bias_from_measurements ? ",measurements" : "") +
-                                             (options.estimator_bias_clipped ? ",clipped" : "")
+                                             (options.estimator_bias_clipped.value_or(false) ? ",clipped" : "")
                                        : "off"}};
 
   const double budget_us = options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt;

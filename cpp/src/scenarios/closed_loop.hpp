@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -128,8 +129,8 @@ struct RunOptions {
   // model_bias_from_measurements) instead of the filtered innovation.
   bool estimator_bias_from_measurements = false;
   // Its samples clipped to the measurement monitor's limit (StateEstimatorSettings::
-  // model_bias_clipped).
-  bool estimator_bias_clipped = false;
+  // model_bias_clipped); not given: the preset's (offset-free: on without sensor noise).
+  std::optional<bool> estimator_bias_clipped;
   std::vector<Fault> faults;
   // The simulated ("real") plant: its registration's default parameters with these set by name
   // (a plant that differs from the nominal model a PINN was trained on). nominal-mpc, the
