@@ -72,6 +72,7 @@ class AdaptivePid {
   using State = typename Problem::State;
   using InputVector = typename Problem::InputVector;
   using GainVector = typename Settings::GainVector;
+  using StateFlags = typename Settings::StateFlags;
   using ParameterVector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxParameters, 1>;
   using StateTrajectory = detail::CapacityMatrix<Scalar, kStateSize, MaxHorizon + 1, kMaxStateSize, MaxHorizon + 1>;
   using InputTrajectory = detail::CapacityMatrix<Scalar, kInputSize, MaxHorizon, kMaxInputSize, MaxHorizon>;
@@ -234,8 +235,9 @@ class AdaptivePid {
     }
     if (!load_reference(measured, reference)) out.faults |= status_bit(StepStatus::kNonFiniteReference);
     const bool predicted = predict();
-    if (predicted && !consistent(measured)) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
-    const State state = estimate(measured, predicted);
+    const StateFlags flagged = monitor_flags(measured, predicted);
+    if (flagged.any()) out.faults |= status_bit(StepStatus::kInconsistentMeasurement);
+    const State state = estimate(measured, predicted, flagged);
     out.disturbance = disturbance_;
     out.model_bias = problem_.model_bias();
     prepare_initial_conditions(state);
@@ -580,20 +582,21 @@ class AdaptivePid {
     return true;
   }
 
-  // Whether `measured` agrees with prediction_ (plus the estimated output disturbance).
-  bool consistent(const State& measured) const noexcept {
+  // The coordinates of `measured` that the measurement monitor flags: those it checks whose
+  // innovation against prediction_ (plus the estimated output disturbance) exceeds the limit.
+  // None without a prediction.
+  StateFlags monitor_flags(const State& measured, bool predicted) const noexcept {
+    StateFlags flags = StateFlags::Constant(state_size(), false);
+    if (!predicted) return flags;
     for (int i = 0; i < state_size(); ++i) {
-      if (flagged(measured, i)) return false;
+      flags(i) = monitored(i) && !(std::fabs(measured(i) - prediction_(i) - disturbance_(i)) <= innovation_bound(i));
     }
-    return true;
+    return flags;
   }
 
-  // Whether the measurement monitor flags coordinate i of `measured` against prediction_.
-  bool flagged(const State& measured, int i) const noexcept {
-    if (!(settings_.innovation_limit > Scalar(0))) return false;
-    const Scalar bound = innovation_bound(i);
-    if (!std::isfinite(static_cast<double>(bound))) return false;
-    return !(std::fabs(measured(i) - prediction_(i) - disturbance_(i)) <= bound);
+  // Whether the measurement monitor checks coordinate i (a positive limit and a finite box).
+  bool monitored(int i) const noexcept {
+    return settings_.innovation_limit > Scalar(0) && std::isfinite(static_cast<double>(innovation_bound(i)));
   }
 
   // The measurement monitor's limit on coordinate i's innovation, innovation_limit x the state
@@ -605,8 +608,9 @@ class AdaptivePid {
   // The state the step acts on; updates the output disturbance d and shifts the loaded
   // reference by -d (StateEstimatorSettings). Without the estimator: the measurement, and no
   // shift. Every step that gets here ends in apply(), so d is updated in place (and the
-  // estimate, the problem's initial state, is stored there as x_previous_).
-  State estimate(const State& measured, bool predicted) noexcept {
+  // estimate, the problem's initial state, is stored there as x_previous_). `flagged`: the
+  // measurement monitor's flags of this step (monitor_flags), the change detector's gate.
+  State estimate(const State& measured, bool predicted, const StateFlags& flagged) noexcept {
     const auto& e = settings_.estimator;
     if (!e.enabled) return measured;
     State state;
@@ -625,21 +629,17 @@ class AdaptivePid {
         model_->forward(z, measured_prediction_, workspace_);
         sample = measured - disturbance_ - measured_prediction_;
       }
-      if (e.model_bias_clipped && settings_.innovation_limit > Scalar(0)) {
-        for (int i = 0; i < state_size(); ++i) {
+      // The clip and the change detector's gate (model_bias_jump_needs_flag) act where the
+      // monitor checks the coordinate; the gate is open where it flags it.
+      StateFlags may_jump = StateFlags::Constant(state_size(), true);
+      for (int i = 0; i < state_size(); ++i) {
+        if (!monitored(i)) continue;
+        if (e.model_bias_clipped) {
           const Scalar limit = innovation_bound(i);
-          if (!std::isfinite(static_cast<double>(limit))) continue;
           const Scalar w = problem_.model_bias()(i);
           sample(i) = w + std::min(std::max(sample(i) - w, -limit), limit);
         }
-      }
-      // The change detector's gate (model_bias_jump_needs_flag): open where the monitor flags
-      // the coordinate or does not check it.
-      typename Tracker::Flags may_jump = Tracker::Flags::Constant(state_size(), true);
-      if (e.model_bias_jump_needs_flag && settings_.innovation_limit > Scalar(0)) {
-        for (int i = 0; i < state_size(); ++i) {
-          may_jump(i) = !std::isfinite(static_cast<double>(innovation_bound(i))) || flagged(measured, i);
-        }
+        if (e.model_bias_jump_needs_flag) may_jump(i) = flagged(i);
       }
       bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
                            e.model_bias_jump, may_jump);
@@ -960,8 +960,7 @@ class AdaptivePid {
   // The last measurement and the model's prediction from it (model_bias_from_measurements).
   State measured_previous_;
   typename Model::Output measured_prediction_;
-  using Tracker = detail::ModelBiasTracker<State>;
-  Tracker bias_tracker_;  // w's update (and its change detector)
+  detail::ModelBiasTracker<State> bias_tracker_;  // w's update (and its change detector)
   InputVector input_previous_;
   InputVector output_previous_;
   GainVector last_good_gains_;

@@ -23,16 +23,12 @@
 
 #include <cmath>
 
-#include <Eigen/Core>
-
 namespace pinnpid::detail {
 
 template <class State>
 class ModelBiasTracker {
  public:
   using Scalar = typename State::Scalar;
-  // One flag per coordinate, in State's storage (no heap for a fixed capacity).
-  using Flags = Eigen::Matrix<bool, State::RowsAtCompileTime, 1, Eigen::ColMajor, State::MaxRowsAtCompileTime, 1>;
 
   void reset(int n) noexcept {
     fast_.setZero(n);
@@ -41,7 +37,8 @@ class ModelBiasTracker {
   }
 
   // One update of `bias` from this step's model error `sample` (its target: w -> sample); a
-  // coordinate jumps only where `may_jump` is set.
+  // coordinate jumps only where `may_jump` (one bool per coordinate) is set.
+  template <class Flags>
   void update(State& bias, const State& sample, const State& gain, const State& fast_gain, Scalar jump,
               const Flags& may_jump) noexcept {
     if (updates_ < kMaxUpdates) ++updates_;
