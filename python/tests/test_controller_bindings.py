@@ -167,6 +167,9 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
                                 bias_jump_needs_flag=True)["metrics"]["settings"]["estimator"] == gated
     preset = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5)
     assert preset["metrics"]["settings"]["estimator"] == gated
+    assert pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                                bias_jump_needs_flag=False)["metrics"]["settings"]["estimator"] \
+        == "0.050000,0.000000,0.050000,0.500000,measurements"
 
 
 def test_the_model_bias_is_learnt_from_the_innovation() -> None:

@@ -170,7 +170,7 @@ class AdaptiveLoop : public LoopController {
       s.estimator.model_bias_fast_gain.setZero();
       for (int i : sc.controlled) s.estimator.model_bias_fast_gain(i) = options.estimator_model_bias_fast_gain;
       if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
-      s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag;
+      s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag.value_or(false);
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
       s.estimator.model_bias_clipped = options.estimator_bias_clipped.value_or(false);
     }
@@ -650,12 +650,12 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
     // IAE 211 against 462; no other case changes: docs/results.md).
     if (noise > 0.0) {
       options.estimator_model_bias_fast_gain = 0.5;
-      options.estimator_bias_jump_needs_flag = true;
+      options.estimator_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag.value_or(true);
     } else {
       // Without noise the bias's gain 0.3 would take a stuck sensor or a spike with it; a
       // clipped sample cannot (fault recoveries in docs/reliability.md). With noise the clip
       // would slow the change detector, which learns the same samples.
-      if (!options.estimator_bias_clipped) options.estimator_bias_clipped = true;
+      options.estimator_bias_clipped = options.estimator_bias_clipped.value_or(true);
     }
   }
   return options;
@@ -764,7 +764,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                                         (options.estimator_model_bias_jump > 0.0
                                                              ? " jump " + std::to_string(options.estimator_model_bias_jump)
                                                              : "") +
-                                                        (options.estimator_bias_jump_needs_flag ? " on flag" : "")
+                                                        (options.estimator_bias_jump_needs_flag.value_or(false) ? " on flag" : "")
                                                   : "") +
                                              (options.estimator_bias_from_measurements ? ",measurements" : "") +
                                              (options.estimator_bias_clipped.value_or(false) ? ",clipped" : "")

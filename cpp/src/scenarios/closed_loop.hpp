@@ -123,8 +123,8 @@ struct RunOptions {
   double estimator_model_bias_fast_gain = 0.0;
   double estimator_model_bias_jump = 0.0;  // its band in RMS units; 0: the settings' default
   // Its jump only where the measurement monitor flags the coordinate (StateEstimatorSettings::
-  // model_bias_jump_needs_flag).
-  bool estimator_bias_jump_needs_flag = false;
+  // model_bias_jump_needs_flag); not given: the preset's (offset-free: on with sensor noise).
+  std::optional<bool> estimator_bias_jump_needs_flag;
   // The bias learns from consecutive measurements (StateEstimatorSettings::
   // model_bias_from_measurements) instead of the filtered innovation.
   bool estimator_bias_from_measurements = false;
