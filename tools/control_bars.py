@@ -2,7 +2,7 @@
 """The bars the adaptive controller must meet against the PIDs it would replace (issue 15).
 
     .venv/bin/python tools/control_bars.py [--budget-us 20000] [--check] [--json FILE]
-                                           [--set KEY=VALUE ...] [--deterministic N]
+                                           [--set KEY=VALUE ...] [--deterministic N] [--mpc-deterministic]
     .venv/bin/python tools/control_bars.py --table LABEL=FILE.json ... [--detail LABEL]  # docs/results.md's table
 
 For every case of the scenario registrations (`registered_cases`) it runs the adaptive controller (its settings: ADAPTIVE, changed by
@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 from dataclasses import dataclass, field
 from typing import Any
@@ -84,6 +85,7 @@ class Bar:
 class CaseResult:
     case: Case
     bars: list[Bar] = field(default_factory=list)
+    median_iterations: float = 0.0  # the adaptive controller's per step (a budget's: the machine's)
 
     @property
     def ok(self) -> bool:
@@ -91,10 +93,11 @@ class CaseResult:
 
 
 def run(case: Case, controller: str, options: dict[str, Any]) -> dict[str, Any]:
+    """run_scenario's result (its "metrics" and per-step rows)."""
     extra = dict(options)
     if case.x0 is not None:
         extra["x0"] = list(case.x0)
-    return pinnpid.run_scenario(case.scenario, controller, **extra)["metrics"]
+    return pinnpid.run_scenario(case.scenario, controller, **extra)
 
 
 def iae(m: dict[str, Any]) -> float:
@@ -108,17 +111,23 @@ def floor_of(scenario: str) -> list[float]:
     return [FLOOR_FRACTION * float(box[1][i] - box[0][i]) for i in range(len(box[0]))]
 
 
-def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, deterministic: int) -> CaseResult:
+def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, deterministic: int,
+               mpc_deterministic: bool | None = None) -> CaseResult:
+    """The bars of `case`; `mpc_deterministic` (default: as the adaptive controller) runs the MPC
+    with MPC_ITERATIONS per step, so that a timed run's settling bounds do not move with the clock."""
     timed = {"budget_us": budget_us}
     a_options = {**adaptive, **timed}
     if deterministic:
         a_options.update(deterministic=True, max_iterations=deterministic)
+    if mpc_deterministic is None:
+        mpc_deterministic = bool(deterministic)
     # The MPC first: without the Ipopt baselines it raises before the other runs.
-    mpc = run(case, "nominal-mpc", dict(deterministic=True, max_iterations=MPC_ITERATIONS) if deterministic else timed)
-    a = run(case, "adaptive", a_options)
-    fixed = run(case, "fixed", {})
-    tuned = run(case, "tuned", {})
-    result = CaseResult(case)
+    mpc = run(case, "nominal-mpc", dict(deterministic=True, max_iterations=MPC_ITERATIONS) if mpc_deterministic else timed)["metrics"]
+    adaptive_run = run(case, "adaptive", a_options)
+    a = adaptive_run["metrics"]
+    fixed = run(case, "fixed", {})["metrics"]
+    tuned = run(case, "tuned", {})["metrics"]
+    result = CaseResult(case, median_iterations=statistics.median(adaptive_run["iterations"]))
     add = result.bars.append
     add(Bar("IAE <= tuned fixed PID", iae(a), iae(tuned), iae(a) <= iae(tuned)))
     floor = floor_of(case.scenario)
@@ -190,6 +199,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--budget-us", type=float, default=20000.0)
     parser.add_argument("--deterministic", type=int, default=0, metavar="N")
+    parser.add_argument("--mpc-deterministic", action="store_true",
+                        help=f"the MPC at {MPC_ITERATIONS} Ipopt iterations per step also in a timed run")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--case", action="append", help="only cases whose label contains this")
     parser.add_argument("--check", action="store_true")
@@ -214,10 +225,11 @@ def main() -> int:
     cases = [c for c in CASES if not args.case or any(s in c.label for s in args.case)]
     results = []
     for case in cases:
-        r = check_case(case, adaptive, args.budget_us, args.deterministic)
+        r = check_case(case, adaptive, args.budget_us, args.deterministic, args.mpc_deterministic or None)
         results.append(r)
         failed = sum(not b.ok for b in r.bars)
-        print(f"{case.label}: {len(r.bars) - failed} of {len(r.bars)} bars met")
+        print(f"{case.label}: {len(r.bars) - failed} of {len(r.bars)} bars met"
+              f" ({r.median_iterations:g} iterations per step, median)")
         for b in r.bars:
             if not args.quiet or not b.ok:
                 print(f"  {'ok  ' if b.ok else 'FAIL'} {b.what}: {b.value:.4g} (bound {b.bound:.4g})")

@@ -1,0 +1,111 @@
+"""Issue 15's bars at the time budgets themselves, 20 ms and 2 ms (test_control_bars.py holds them
+at a fixed iteration count): the adaptive controller runs on the clock, its baselines as there
+(the MPC at control_bars.MPC_ITERATIONS Ipopt iterations per step), so that only the controller
+under test sees the clock. ctest runs this file alone (ControlBars.TimedAtTheBudgets, label
+timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main suite stays clockless.
+
+The cases are the MSD's and the dc-motor's (TIMED_CASES). There a run's bars follow the
+iterations a step gets: three runs at 20 ms on one machine agree to the printed digits (most steps
+stop on the gain tolerance, after a median of 175-650 iterations, before the budget), three at
+2 ms within 4 % (dc-motor-servo's IAE 0.907-0.939 of the tuned PID's). On the
+manipulator and the two tanks the closed loop amplifies rounding and timing from run to run
+(docs/results.md: 1 to 5 of 7 bars on manipulator regulation at 2 ms in four runs), so a timed
+run there is evidence for its table, not a test.
+
+What a budget buys depends on the machine: one iteration costs SPEED_REFERENCE_US here (the 2-core
+AMD EPYC of docs/results.md's runs, the other core busy; `median_us_per_iteration` below). The
+bars were measured at budgets that stand for machines within SPEED_RANGE of it (a machine 1.25 x
+slower gets at 2 ms what this one gets at 1.6 ms); where this machine's cost per iteration is
+outside a budget's range its check skips, naming the measured cost. Below that range the bars
+move a lot (at 1 ms here msd-servo-stable's second step ends 3.5 x the fixed PID's late error).
+
+TIMED_MISSED: the bars each budget misses, or meets with less room than the runs' spread, with the
+largest value / bound accepted, by test_control_bars.py's rule (largest value / bound over the runs
+plus their spread, rounded up to the next 0.05 that leaves at least 0.01). The comments give the
+value / bound at each measured budget (`tools/control_bars.py --case msd --case dc-motor
+--budget-us B --mpc-deterministic`)."""
+from __future__ import annotations
+
+import importlib.util
+import math
+import statistics
+import sys
+
+import pytest
+
+import pinnpid
+from conftest import SOURCE_DIR
+
+spec = importlib.util.spec_from_file_location("control_bars", SOURCE_DIR / "tools" / "control_bars.py")
+control_bars = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = control_bars   # its dataclasses look their module up
+spec.loader.exec_module(control_bars)
+
+TIMED_CASES = [c for c in control_bars.CASES if c.scenario.startswith(("msd", "dc-motor"))]
+SPEED_REFERENCE_US = 8.8  # one optimiser iteration on msd-servo here (median; docstring)
+# budget [us] -> (fastest, slowest) machine, as its cost per iteration / SPEED_REFERENCE_US, that
+# the runs behind TIMED_MISSED stand for (runs at budget / factor on this machine)
+SPEED_RANGE = {20000.0: (0.0, 2.0), 2000.0: (0.5, 1.25)}
+
+TIMED_MISSED = {
+    20000.0: {  # runs: three at 20 ms, one at 10 ms
+        # IAE 0.975 (three runs), 0.948 at 10 ms: met, not with the spread's room. The second
+        # step's late error 1.152, 1.067 at 10 ms.
+        "msd-servo from [0.8, 0]": {"IAE <= tuned": 1.05, "late error x0 seg 1": 1.25},
+        # The first step settles in 3.0 s against 1.2 x the MPC's 2.0 s (every run).
+        "msd-servo-stable": {"settling x0 seg 0": 1.3},
+        # The grid's gains 12, 0, 1.3 beat the model here: 1.055 (every run).
+        "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
+    },
+    2000.0: {  # runs: three at 2 ms, one at 1.6 ms, one at 4 ms
+        # IAE 0.893, 0.893, 0.893, 0.894, 0.948 at 4 ms; late error 0.953, 0.953, 0.951, 0.945,
+        # 1.069 at 4 ms.
+        "msd-servo from [0.8, 0]": {"IAE <= tuned": 1.05, "late error x0 seg 1": 1.25},
+        # The second step's late error 1.017, 1.016, 1.016, 1.020, 0.878 at 4 ms; the third's
+        # 0.866, 0.867, 0.883, 0.864, 0.971; the first step settles in 2.8 s, 3.0 s at 1.6 and
+        # 4 ms, against 2.4 s.
+        "msd-servo-stable": {"late error x0 seg 1": 1.2, "late error x0 seg 2": 1.1, "settling x0 seg 0": 1.35},
+        # 1.058 (three runs), 1.056, 1.055.
+        "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
+        # 0.907, 0.939, 0.907, 0.941, 0.867 at 4 ms; from [1, 0, 0, 0] 0.920, 0.925, 0.925, 0.953,
+        # 0.872: met, not with the spread's room.
+        "dc-motor-servo": {"IAE <= tuned": 1.05},
+        "dc-motor-servo from [1, 0, 0, 0]": {"IAE <= tuned": 1.05},
+    },
+}
+
+
+def median_us_per_iteration(result: dict) -> float:
+    """One optimiser iteration's cost on this machine: the median over the steps of a timed
+    run_scenario result of compute_us / iterations."""
+    costs = [us / it for us, it in zip(result["compute_us"], result["iterations"]) if it > 0 and math.isfinite(us)]
+    return statistics.median(costs)
+
+
+@pytest.fixture(scope="module")
+def speed() -> float:
+    """This machine's cost per iteration / SPEED_REFERENCE_US (msd-servo at 20 ms, 3 s)."""
+    return median_us_per_iteration(pinnpid.run_scenario("msd-servo", "adaptive", budget_us=20000.0)) / SPEED_REFERENCE_US
+
+
+def test_every_timed_case_is_named() -> None:
+    assert TIMED_CASES and {c.label for c in TIMED_CASES} >= set().union(*TIMED_MISSED.values())
+
+
+@pytest.mark.parametrize("budget_us", sorted(TIMED_MISSED, reverse=True))
+@pytest.mark.parametrize("label", [c.label for c in TIMED_CASES])
+def test_the_default_meets_its_bars_at_the_budget(label: str, budget_us: float, speed: float) -> None:
+    fastest, slowest = SPEED_RANGE[budget_us]
+    if not fastest <= speed <= slowest:
+        pytest.skip(f"one iteration costs {speed:.2f} x the {SPEED_REFERENCE_US} us the {budget_us / 1000:g} ms "
+                    f"bars were measured for ({fastest:g}-{slowest:g} x): another machine's budget")
+    case = next(c for c in TIMED_CASES if c.label == label)
+    result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True)
+    missed = TIMED_MISSED[budget_us].get(label, {})
+    where = f"{label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
+    for bar in result.bars:
+        allowed = [ratio for prefix, ratio in missed.items() if bar.what.startswith(prefix)]
+        if allowed:
+            assert bar.value <= allowed[0] * bar.bound, f"{where}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})"
+        else:
+            assert bar.ok, f"{where}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})"
