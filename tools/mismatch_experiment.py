@@ -28,14 +28,17 @@ data carry 3 % sensor noise. Steps:
    is not retrained: IAE, recovery time and the controller's statuses against the fixed PID.
 Every piece is cached under --out (logs .npz, models .pinn with their training report, each
 evaluation .json): a rerun does only what is missing, and a killed training resumes from its
-checkpoint. A cached evaluation does not know the controller it ran: after a change of a preset,
-delete `eval/*-loop-PRESET.json` and `online.json` (the models and logs stay valid). Prints the
+checkpoint. The adaptive controller's evaluations (`eval/*-loop-PRESET.json`, `online.json`) carry
+a digest of what the controller does (`controller_fingerprint`) and are recomputed where it has
+changed; the baselines' (`eval/loop-CONTROLLER.json`) are not: delete them after a change of the
+fixed PIDs or the MPC. Prints the
 markdown tables of docs/mismatch.md and writes one figure per plant.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -313,6 +316,21 @@ def closed_loop(case: Mismatch, controller: str, **options) -> dict:
                                 max_iterations=CLOSED_LOOP_ITERATIONS, **options)
 
 
+_FINGERPRINTS: dict[tuple[str, str], str] = {}
+
+
+def controller_fingerprint(case: Mismatch, preset: str) -> str:
+    """What the adaptive controller with `preset` does, as a digest of the inputs of one closed
+    loop (the committed model on the real plant, as the evaluations run). An evaluation cached
+    under another digest ran another controller (a preset, estimator or cost changed since, or a
+    build that rounds otherwise) and is recomputed; computed once per plant and preset."""
+    key = (case.plant, preset)
+    if key not in _FINGERPRINTS:
+        result = closed_loop(case, "adaptive", plant_parameters=case.real_parameters(), preset=preset)
+        _FINGERPRINTS[key] = hashlib.sha256(np.ascontiguousarray(result["input"]).tobytes()).hexdigest()[:16]
+    return _FINGERPRINTS[key]
+
+
 def cached(path: Path, compute, valid=lambda value: True) -> dict:
     """The JSON at `path`, or `compute()` written there where it is missing or not `valid`."""
     if path.exists():
@@ -405,9 +423,13 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
     summary: dict = {"plant": case.plant, "scenario": case.scenario, "mismatch": case.description,
                      "real_parameters": case.real_parameters(), "nominal_preset": case.nominal_preset,
                      "nominal_parameters": case.nominal, "noise": NOISE, "sizes": sizes, "budget": dataclasses.asdict(budget)}
-    # Recomputed where a cached file lacks a row (one added since it was written).
-    summary["online"] = cached(out / "online.json", lambda: online_mismatch(case),
-                               valid=lambda online: all(label in online for label, _, _ in online_rows(case)))
+    # Recomputed where a cached file lacks a row (one added since it was written) or ran another
+    # controller.
+    presets = ("paper", "offset-free")
+    controllers = {preset: controller_fingerprint(case, preset) for preset in presets}
+    summary["online"] = cached(out / "online.json", lambda: {**online_mismatch(case), "controllers": controllers},
+                               valid=lambda online: all(label in online for label, _, _ in online_rows(case))
+                               and online.get("controllers") == controllers)
     if online_only:
         return summary
 
@@ -446,9 +468,11 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
         name = job.model.stem
         accuracy = cached(out / "eval" / f"{name}-accuracy.json", lambda: model_accuracy(job.model, test, dt, half))
         loops = {preset: cached(out / "eval" / f"{name}-loop-{preset}.json",
-                                lambda p=preset: loop_metrics(closed_loop(case, "adaptive", model=str(job.model),
-                                                                          plant_parameters=real, preset=p)))
-                 for preset in ("paper", "offset-free")}
+                                lambda p=preset: {**loop_metrics(closed_loop(case, "adaptive", model=str(job.model),
+                                                                             plant_parameters=real, preset=p)),
+                                                  "controller": controllers[p]},
+                                valid=lambda loop, p=preset: loop.get("controller") == controllers[p])
+                 for preset in presets}
         scores = {}
         if job.size:
             scores = cached(out / "eval" / f"{name}-validation.json",
@@ -547,7 +571,7 @@ def markdown(summary: dict) -> str:
               "max excess error (bands) | recovery [s] | statuses after the change |",
               "| --- | --- | --- | --- | --- | --- |"]
     for label, r in online.items():
-        if not isinstance(r, dict):
+        if not isinstance(r, dict) or label == "controllers":
             continue
         statuses = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses_after_change"].items()))
         lines.append(f"| {label} | {fmt(r['iae_after_change_unchanged'])} | {fmt(r['iae_after_change'])} | "

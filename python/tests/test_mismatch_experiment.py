@@ -145,3 +145,11 @@ def test_the_online_mismatch_shows_the_preset_without_its_change_detector_on_noi
     for name, rows in labels.items():
         noisy = pinnpid.scenario_info(mismatch.MISMATCH[name].scenario)["noise"] > 0
         assert ("adaptive, offset-free without the bias's change detector" in rows) == noisy, name
+
+
+def test_the_controller_fingerprint_tells_the_presets_apart_and_repeats() -> None:
+    case = mismatch.MISMATCH["two-tank"]   # its closed loop is the shortest (200 steps)
+    paper = mismatch.controller_fingerprint(case, "paper")
+    mismatch._FINGERPRINTS.clear()
+    assert mismatch.controller_fingerprint(case, "paper") == paper   # deterministic: a cache that holds
+    assert mismatch.controller_fingerprint(case, "offset-free") != paper
