@@ -54,7 +54,8 @@ MISSED = {
     "manipulator-servo": {"settling x1 seg 4": 2.1, "input TV u1": 2.35},
     "msd-servo": {},
     "msd-servo from [0.8, 0]": {},
-    # Every bar, the Routh-Hurwitz margin included (min 0.0130, 0.0123, 0.0137).
+    # Every bar, the Routh-Hurwitz margin included (min 0.0075 on the default build with the
+    # barrier's ramp ending at 0.1; 0.0130, 0.0123, 0.0137 on the three builds before).
     "msd-servo-stable": {},
     "dc-motor-regulation": {},
     # IAE 1.055 against the tuned PID (the grid's gains 12, 0, 1.3 beat the model here).

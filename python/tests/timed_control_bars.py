@@ -17,7 +17,8 @@ AMD EPYC of docs/results.md's runs, the other core busy; `median_us_per_iteratio
 bars were measured at budgets that stand for machines within SPEED_RANGE of it (a machine 1.25 x
 slower gets at 2 ms what this one gets at 1.6 ms); where this machine's cost per iteration is
 outside a budget's range its check skips, naming the measured cost. Below that range the bars
-move a lot (at 1 ms here msd-servo-stable's second step ends 3.5 x the fixed PID's late error).
+move (at 1 ms here the dc-motor's two servo cases end 1.02 and 1.04 x the tuned PID's IAE, at
+0.7 ms 1.10 and 1.13 x).
 
 TIMED_MISSED: the bars each budget misses, or meets with less room than the runs' spread, with the
 largest value / bound accepted, by test_control_bars.py's rule (largest value / bound over the runs
@@ -52,8 +53,6 @@ TIMED_MISSED = {
         # IAE 0.975 (three runs), 0.948 at 10 ms: met, not with the spread's room. The second
         # step's late error 1.152, 1.067 at 10 ms.
         "msd-servo from [0.8, 0]": {"IAE <= tuned": 1.05, "late error x0 seg 1": 1.25},
-        # The first step settles in 3.0 s against 1.2 x the MPC's 2.0 s (every run).
-        "msd-servo-stable": {"settling x0 seg 0": 1.3},
         # The grid's gains 12, 0, 1.3 beat the model here: 1.055 (every run).
         "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
     },
@@ -61,10 +60,6 @@ TIMED_MISSED = {
         # IAE 0.893, 0.893, 0.893, 0.894, 0.948 at 4 ms; late error 0.953, 0.953, 0.951, 0.945,
         # 1.069 at 4 ms.
         "msd-servo from [0.8, 0]": {"IAE <= tuned": 1.05, "late error x0 seg 1": 1.25},
-        # The second step's late error 1.017, 1.016, 1.016, 1.020, 0.878 at 4 ms; the third's
-        # 0.866, 0.867, 0.883, 0.864, 0.971; the first step settles in 2.8 s, 3.0 s at 1.6 and
-        # 4 ms, against 2.4 s.
-        "msd-servo-stable": {"late error x0 seg 1": 1.2, "late error x0 seg 2": 1.1, "settling x0 seg 0": 1.35},
         # 1.058 (three runs), 1.056, 1.055.
         "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
         # 0.907, 0.939, 0.907, 0.941, 0.867 at 4 ms; from [1, 0, 0, 0] 0.920, 0.925, 0.925, 0.953,

@@ -639,6 +639,11 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   // steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each iteration costs
   // half as much (docs/results.md).
   if (options.horizon <= 0) options.horizon = 10;
+  // The barrier's ramp ends at 1/rho = 10 instead of the paper's 1e3: a step at a budget runs
+  // 200-600 iterations, all but the ramp's 100 at the end weight, and 1e3 there pushes Ki
+  // towards 0 (msd-servo-stable at 20 ms: first settling 3.0 s against 2.2 s, late errors 2.9e-3
+  // and 7.2e-3 m against 1.3e-3 and 3.9e-3; the margin stays positive: docs/results.md).
+  if (options.barrier_rho_end <= 0.0) options.barrier_rho_end = 0.1;
   if (options.estimator_state_gain < 0.0) {
     const double noise = options.noise >= 0.0 ? options.noise : sc.noise;
     options.estimator_state_gain = noise > 0.0 ? 0.05 : 1.0;

@@ -48,7 +48,8 @@ struct RunOptions {
   // Applies to the adaptive controller only. "offset-free" (the default: it meets more of the
   // control-quality bars than "paper" at 20 ms and at 2 ms, docs/results.md) fills what is not
   // given with the formulation of issue 15: input-rate S = 3000 R (30 on the manipulator and
-  // the MSD), mu = 1e-3, a horizon of 10 steps, and the state estimator chosen by the declared
+  // the MSD), mu = 1e-3, a horizon of 10 steps, the barrier's ramp ending at rho = 0.1, and
+  // the state estimator chosen by the declared
   // sensor noise: none -> state gain 1 with the model bias (0.3), which removes the model's own
   // bias; noisy -> state gain 0.05, which averages the noise through the model, with the model
   // bias (0.05) learnt from consecutive measurements (an output disturbance cannot stand for an
@@ -84,8 +85,6 @@ struct RunOptions {
   // Adam's moment estimates carried from one step to the next with the warm-started gains
   // (AdamSettings::reset_moments_each_step = false); the paper resets them every step.
   bool carry_adam_moments = false;
-  // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:
-  // the settings' default (the paper's 1e4 -> 1e-3).
   // T_f of the derivative filter [s] (AdaptivePidSettings::derivative_filter_time); 0: none.
   double derivative_filter = 0.0;
   // The rest of the PID block (AdaptivePidSettings), for adaptive, fixed and tuned alike:
@@ -107,6 +106,8 @@ struct RunOptions {
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;
+  // The barrier's rho ramp (BarrierSettings) where the scenario has a gain constraint; <= 0:
+  // the preset's (offset-free: rho_end 0.1), else the settings' default (the paper's 1e4 -> 1e-3).
   double barrier_rho_start = 0.0;
   double barrier_rho_end = 0.0;
   // Whether the controller sees the future reference over its horizon (preview) or only the
