@@ -757,9 +757,11 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"error_deadband", std::to_string(options.error_deadband)},
                      {"error_penalty_width", std::to_string(options.error_penalty_width) + " x box half-width"},
                      {"terminal_weight", std::to_string(options.terminal_weight) + " x Q"},
-                     {"barrier", options.barrier_rho_start > 0.0 ? std::to_string(options.barrier_rho_start) + "," +
-                                                                        std::to_string(options.barrier_rho_end)
-                                                                  : "default"},
+                     // The ramp that ran (the preset's end included), where the scenario has a constraint.
+                     {"barrier", std::to_string(options.barrier_rho_start > 0.0 ? options.barrier_rho_start
+                                                                                : BarrierSettings{}.rho_start) + "," +
+                                     std::to_string(options.barrier_rho_end > 0.0 ? options.barrier_rho_end
+                                                                                  : BarrierSettings{}.rho_end)},
                      {"estimator", options.estimator_state_gain >= 0.0
                                        ? std::to_string(options.estimator_state_gain) + "," +
                                              std::to_string(options.estimator_disturbance_gain) + "," +
