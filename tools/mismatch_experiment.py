@@ -323,7 +323,8 @@ def controller_fingerprint(case: Mismatch, preset: str) -> str:
     """What the adaptive controller with `preset` does, as a digest of the inputs of one closed
     loop (the committed model on the real plant, as the evaluations run). An evaluation cached
     under another digest ran another controller (a preset, estimator or cost changed since, or a
-    build that rounds otherwise) and is recomputed; computed once per plant and preset."""
+    build that rounds otherwise) and is recomputed; computed once per plant and preset. The online
+    table's variants of the presets (online_rows) are covered where they run the presets' code."""
     key = (case.plant, preset)
     if key not in _FINGERPRINTS:
         result = closed_loop(case, "adaptive", plant_parameters=case.real_parameters(), preset=preset)

@@ -18,7 +18,7 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
   set_tests_properties(pytest PROPERTIES
     ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR};OMP_NUM_THREADS=1"
     TIMEOUT 1200)
-  # issue 15's bars at the time budget (python/tests/timed_control_bars.py): the wall clock
+  # Issue 15's bars at the time budgets (python/tests/timed_control_bars.py): the wall clock
   # decides the controller's iterations, so nothing else may run beside it.
   add_test(NAME ControlBars.TimedAtTheBudgets
     COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests/timed_control_bars.py)
