@@ -79,8 +79,12 @@ def median_us_per_iteration(result: dict) -> float:
 
 @pytest.fixture(scope="module")
 def speed() -> float:
-    """This machine's cost per iteration / SPEED_REFERENCE_US (msd-servo at 20 ms, 3 s)."""
-    return median_us_per_iteration(pinnpid.run_scenario("msd-servo", "adaptive", budget_us=20000.0)) / SPEED_REFERENCE_US
+    """This machine's cost per iteration / SPEED_REFERENCE_US: the best of three runs of
+    msd-servo at 20 ms (1 s each). The first run in a process is sometimes slower by itself
+    (measured in the pytest process on the idle machine: 12.5 and 14.2 us against 8.7-9.3 in the
+    runs after it), which once made the 2 ms checks skip in CI."""
+    runs = [pinnpid.run_scenario("msd-servo", "adaptive", budget_us=20000.0) for _ in range(3)]
+    return min(median_us_per_iteration(r) for r in runs) / SPEED_REFERENCE_US
 
 
 def test_every_timed_case_is_named() -> None:
