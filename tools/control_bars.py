@@ -151,6 +151,17 @@ def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, determini
     return result
 
 
+def failures(result: CaseResult, accepted: dict[str, float], where: str) -> list[str]:
+    """The bars of `result` that fail: a bar whose name starts with a key of `accepted` may reach
+    that multiple of its bound (a miss held at a stated value), every other bar must be met."""
+    out = []
+    for bar in result.bars:
+        allowed = [ratio for prefix, ratio in accepted.items() if bar.what.startswith(prefix)]
+        if not (bar.value <= allowed[0] * bar.bound if allowed else bar.ok):
+            out.append(f"{where}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})")
+    return out
+
+
 def markdown_table(runs: dict[str, list[dict[str, Any]]], detail: str | None = None) -> str:
     """docs/results.md's table of bars met per case, one column per run (label -> the --json of
     a run), then the `detail` run's (default: the first) IAE against the tuned PID's and its

@@ -90,12 +90,7 @@ def test_the_default_preset_meets_its_bars(label: str) -> None:
             raise
         pytest.skip(f"the settling bars compare with the exact-model MPC, absent here: {error}")
     assert len(result.bars) >= 3  # IAE, a late error, an input TV at least
-    for bar in result.bars:
-        allowed = [ratio for prefix, ratio in MISSED[label].items() if bar.what.startswith(prefix)]
-        if allowed:
-            assert bar.value <= allowed[0] * bar.bound, f"{label}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})"
-        else:
-            assert bar.ok, f"{label}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})"
+    assert not control_bars.failures(result, MISSED[label], label)
 
 
 def test_the_table_counts_bars_per_run_and_refuses_other_cases() -> None:

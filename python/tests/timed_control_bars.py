@@ -100,11 +100,5 @@ def test_the_default_meets_its_bars_at_the_budget(label: str, budget_us: float, 
                     f"bars were measured for ({fastest:g}-{slowest:g} x): another machine's budget")
     case = next(c for c in TIMED_CASES if c.label == label)
     result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True)
-    missed = TIMED_MISSED[budget_us].get(label, {})
     where = f"{label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
-    for bar in result.bars:
-        allowed = [ratio for prefix, ratio in missed.items() if bar.what.startswith(prefix)]
-        if allowed:
-            assert bar.value <= allowed[0] * bar.bound, f"{where}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})"
-        else:
-            assert bar.ok, f"{where}: {bar.what}: {bar.value:.4g} (bound {bar.bound:.4g})"
+    assert not control_bars.failures(result, TIMED_MISSED[budget_us].get(label, {}), where)
