@@ -188,7 +188,7 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
     for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)},
                   {"learning_rate": 0.03}, {"error_penalty_width": 0.05}, {"carry_adam_moments": True},
-                  {"terminal_weight": 20.0}):
+                  {"terminal_weight": 20.0}, {"input_weight": 10.0}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
     assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
     assert plain["metrics"]["settings"]["adam_moments"] == "reset"  # every step, the paper's m = v = 0
@@ -202,8 +202,11 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
                                 **short)["metrics"]["settings"]["estimator"] == "1.000000,0.000000,0.300000"
     assert plain["metrics"]["settings"]["error_penalty_width"] == "0.000000 x box half-width"  # quadratic
     assert plain["metrics"]["settings"]["terminal_weight"] == "1.000000 x Q"  # Q_T = Q, the paper's
+    assert plain["metrics"]["settings"]["input_weight"] == "1.000000 x R"  # the scenario's R
     with pytest.raises(ValueError, match="Q, Q_T and R must be finite and non-negative"):
         pinnpid.run_scenario("msd-servo", "adaptive", terminal_weight=-1.0, **base)
+    with pytest.raises(ValueError, match="Q, Q_T and R must be finite and non-negative"):
+        pinnpid.run_scenario("msd-servo", "adaptive", input_weight=-1.0, **base)
     stable = pinnpid.run_scenario("msd-servo-stable", "adaptive", **base)
     assert not np.array_equal(stable["gains"],
                               pinnpid.run_scenario("msd-servo-stable", "adaptive", barrier=(1.0, 1.0), **base)["gains"])

@@ -117,7 +117,7 @@ class AdaptiveLoop : public LoopController {
     auto s = model_->default_settings();
     s.state_weight = sc.state_weight;
     s.terminal_weight = options.terminal_weight * sc.state_weight;
-    s.input_weight = sc.input_weight;
+    s.input_weight = options.input_weight * sc.input_weight;
     s.input_box.lower = sc.input_lower;
     s.input_box.upper = sc.input_upper;
     s.gain_lower = sc.gain_lower;
@@ -144,7 +144,7 @@ class AdaptiveLoop : public LoopController {
     if (options.input_rate_weight != 0.0) {
       s.input_rate_weight.setConstant(options.input_rate_weight);
     } else {
-      s.input_rate_weight = options.relative_input_rate * s.input_weight;
+      s.input_rate_weight = options.relative_input_rate * sc.input_weight;
     }
     s.gain_regularization = parse_gain_centre(options.gain_centre);
     s.gain_smoothness_weight = options.gain_smoothness;
@@ -757,6 +757,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"error_deadband", std::to_string(options.error_deadband)},
                      {"error_penalty_width", std::to_string(options.error_penalty_width) + " x box half-width"},
                      {"terminal_weight", std::to_string(options.terminal_weight) + " x Q"},
+                     {"input_weight", std::to_string(options.input_weight) + " x R"},
                      // The ramp that ran (the preset's end included), where the scenario has a constraint.
                      {"barrier", std::to_string(options.barrier_rho_start > 0.0 ? options.barrier_rho_start
                                                                                 : BarrierSettings{}.rho_start) + "," +

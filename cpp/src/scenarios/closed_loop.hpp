@@ -103,6 +103,10 @@ struct RunOptions {
   // weight); 1: Q_T = Q, the paper's (negative or NaN: refused by the controller). The MPC
   // baselines keep Q_T = Q.
   double terminal_weight = 1.0;
+  // R, the input weight of (P6), as a multiple of the scenario's R; 1: the scenario's. The
+  // input-rate S = relative_input_rate x R stays relative to the scenario's R, so that this
+  // changes the u'R u term alone. The MPC baselines keep the scenario's R.
+  double input_weight = 1.0;
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;
