@@ -31,8 +31,8 @@ evaluation .json): a rerun does only what is missing, and a killed training resu
 checkpoint. The adaptive controller's evaluations (`eval/*-loop-PRESET.json`, `online.json`) carry
 a digest of what the controller does (`controller_fingerprint`) and are recomputed where it has
 changed; the baselines' (`eval/loop-CONTROLLER.json`) are not: delete them after a change of the
-fixed PIDs or the MPC. Prints the
-markdown tables of docs/mismatch.md and writes one figure per plant.
+fixed PIDs or the MPC. Prints the markdown tables of docs/mismatch.md and writes one figure per
+plant and budget (with the model that a noisy self-loop picks at each size).
 """
 from __future__ import annotations
 
@@ -598,6 +598,15 @@ def figure(summary: dict, path: Path) -> None:
                      label=f"{kind}, 20-step self-loop")
         axes[1].plot(sizes, [m["closed_loop"]["paper"]["iae"] for m in rows], style, color=colour,
                      label=f"adaptive, {kind}")
+    # What a user gets without the real plant: per size, the data-driven model that a 20-step
+    # self-loop on a noisy log picks (python -m pinnpid.train.sweep; selection()).
+    picked = [(r["size"], r["picked"]["noisy_self_loop"]) for r in selection(summary)]
+    if picked:
+        sizes = [size for size, _ in picked]
+        axes[0].plot(sizes, [100 * m["accuracy"]["one_interval_relative"] for _, m in picked], "*-", color="k", ms=10,
+                     lw=2, alpha=0.7, label="picked by a noisy self-loop, one interval")
+        axes[1].plot(sizes, [m["closed_loop"]["paper"]["iae"] for _, m in picked], "*-", color="k", ms=10, lw=2,
+                     alpha=0.7, label="adaptive, the picked model")
     axes[0].axhline(100 * physics["accuracy"]["one_interval_relative"], color="k", lw=1, label="physics only, one interval")
     axes[0].axhline(100 * physics["accuracy"]["self_loop_relative"], color="k", lw=1, ls=":", label="physics only, self-loop")
     axes[0].axhline(100 * summary["nominal_equations"]["one_interval_relative"], color="tab:gray", lw=1, ls="-.",
@@ -628,7 +637,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dtype", default="float64", choices=("float64", "float32"))
     parser.add_argument("--sizes", default="200,2000,20000")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--figures", default="docs/figures", help="where mismatch-PLANT.png goes ('' for none)")
+    parser.add_argument("--figures", default="docs/figures", help="where mismatch-PLANT-BUDGET.png goes ('' for none)")
     parser.add_argument("--online-only", action="store_true", help="only the online mismatch (item 3)")
     parser.add_argument("--lam-measured", default=repr(TrainConfig.lam_measured),
                         help="physics weights of the data + physics models, comma-separated (the loss balance)")
@@ -651,7 +660,7 @@ def main(argv: list[str] | None = None) -> int:
         (out / "table.md").write_text(table)
         print(table, flush=True)
         if args.figures and not args.online_only:
-            figure(summary, Path(args.figures) / f"mismatch-{plant}.png")
+            figure(summary, Path(args.figures) / f"mismatch-{plant}-{budget.name()}.png")
     print(f"wall time {time.time() - started:.0f} s", flush=True)
     return 0
 
