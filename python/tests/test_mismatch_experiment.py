@@ -109,6 +109,22 @@ def test_the_held_out_pick_is_the_lowest_held_out_score_per_size(tmp_path) -> No
             for r in rows] == [(200, "data", "data+physics", "data+physics"), (2000, "data+physics", "data", "data")]
 
 
+def test_the_figure_draws_every_model_kind_and_the_picked_model(tmp_path) -> None:
+    def model(kind: str, size: int, loop: float | None, error: float) -> dict:
+        return {"kind": kind, "size": size, "held_out": loop, "noisy_self_loop": loop,
+                "accuracy": {"one_interval_relative": error, "self_loop_relative": 3 * error},
+                "closed_loop": {"paper": {"iae": 10 + error}}}
+
+    summary = {"plant": "msd", "scenario": "msd-servo", "sizes": [200, 2000],
+               "nominal_equations": {"one_interval_relative": 0.01},
+               "baselines": {"fixed PID": {"iae": 12.0}, "tuned PID": {"iae": 11.0}, "exact-model MPC": {"iae": 9.0}},
+               "models": [model("physics", 0, None, 0.02), model("data", 200, 0.05, 0.03), model("data", 2000, 0.02, 0.01),
+                          model("data+physics", 200, 0.03, 0.02), model("data+physics", 2000, 0.04, 0.015)]}
+    path = tmp_path / "figures" / "mismatch-msd-adam10-seed0.png"
+    mismatch.figure(summary, path)
+    assert path.stat().st_size > 10_000
+
+
 def test_the_noisy_self_loop_score_is_the_model_error_without_noise_and_the_noise_floor_with_it() -> None:
     own = dataclasses.replace(MSD, real_scale={}, real_set={})   # the plant the committed model was trained on
     log = mismatch.log_real_plant(own, 120, seed=4, noise=0.0)
