@@ -4,17 +4,18 @@ at a fixed iteration count): the adaptive controller runs on the clock, its base
 under test sees the clock. ctest runs this file alone (ControlBars.TimedAtTheBudgets, label
 timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main suite stays clockless.
 
-The cases (TIMED_CASES): every registered case at 20 ms, all but the manipulator's at 2 ms. On the
-MSD and the dc-motor a run's bars follow the iterations a step gets: three runs at 20 ms on one
-machine agree to the printed digits (most steps stop on the gain tolerance, after a median of
-175-650 iterations, before the budget), three at 2 ms within 4 % (dc-motor-servo's IAE
-0.907-0.939 of the tuned PID's). The two tanks' runs at 20 ms agree to the printed digits too
-(300 iterations per step, the gain tolerance), at 2 ms within 3 % (IAE 1.051-1.055 and
-1.201-1.228 of the tuned PID's). The manipulator's at 20 ms (161-403 iterations per step) agree
-within 6 % but for joint 2's input TV on the servo (1.70-2.11 x its bound in three runs); at 2 ms
-(about 37 iterations per step) its closed loop amplifies rounding and timing from run to run
-(docs/results.md: 1 to 5 of 7 bars on manipulator regulation in four runs), so a timed run there
-is evidence for its table, not a test.
+The cases (TIMED_CASES): every registered case but the manipulator's. On the MSD and the dc-motor
+a run's bars follow the iterations a step gets: three runs at 20 ms on one machine agree to the
+printed digits (most steps stop on the gain tolerance, after a median of 175-650 iterations,
+before the budget), three at 2 ms within 4 % (dc-motor-servo's IAE 0.907-0.939 of the tuned
+PID's). The two tanks' runs at 20 ms agree to the printed digits too (300 iterations per step,
+the gain tolerance), at 2 ms within 3 % (IAE 1.051-1.055 and 1.201-1.228 of the tuned PID's).
+On the manipulator the closed loop amplifies rounding and timing from run to run: at 2 ms 1 to 5
+of 7 bars on regulation in four runs (docs/results.md); at 20 ms joint 2's input TV on
+regulation was 0.84-0.95 x its bound in six runs (three on the default build, one at 10 ms, one
+on each other rounding build; 403 iterations per step, median) and 1.62 x in a fresh-clone CI
+run on the same idle machine (318 iterations per step). So a timed run there is evidence for its
+table, not a test.
 
 What a budget buys depends on the machine: one iteration costs SPEED_REFERENCE_US here (the 2-core
 AMD EPYC of docs/results.md's runs, the other core busy; `median_us_per_iteration` below). The
@@ -28,9 +29,8 @@ TIMED_MISSED: the bars each budget misses, or meets with less room than the runs
 largest value / bound accepted, by test_control_bars.py's rule (largest value / bound over the runs
 plus their spread, rounded up to the next 0.05 that leaves at least 0.01). The comments give the
 value / bound at each measured budget (`tools/control_bars.py --case C --budget-us B
---mpc-deterministic`). The manipulator's and the tanks' runs include one on each of the other two
-rounding builds of test_control_bars.py (no ISA flags; no FMA contraction) at 20 ms, the tanks'
-also at 2 ms."""
+--mpc-deterministic`). The tanks' runs include one on each of the other two rounding builds of
+test_control_bars.py (no ISA flags; no FMA contraction) at each budget."""
 from __future__ import annotations
 
 import importlib.util
@@ -48,11 +48,8 @@ control_bars = importlib.util.module_from_spec(spec)
 sys.modules[spec.name] = control_bars   # its dataclasses look their module up
 spec.loader.exec_module(control_bars)
 
-# budget [us] -> the cases timed there (docstring: the manipulator's bars at 2 ms move from run to run)
-TIMED_CASES = {
-    20000.0: list(control_bars.CASES),
-    2000.0: [c for c in control_bars.CASES if not c.scenario.startswith("manipulator")],
-}
+# The manipulator's timed bars are chaotic (docstring): its runs are docs/results.md's table.
+TIMED_CASES = [c for c in control_bars.CASES if not c.scenario.startswith("manipulator")]
 SPEED_REFERENCE_US = 8.8  # one optimiser iteration on msd-servo here (median; docstring)
 # budget [us] -> (fastest, slowest) machine, as its cost per iteration / SPEED_REFERENCE_US, that
 # the runs behind TIMED_MISSED stand for (runs at budget / factor on this machine)
@@ -66,19 +63,6 @@ TIMED_MISSED = {
         # The grid's gains 12, 0, 1.3 beat the model here: 1.055 (every run).
         "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
         # Runs (stop 29): three at 20 ms, one at 10 ms, one on each other rounding build at 20 ms.
-        # IAE 1.046, 1.045, 1.047, 1.044 at 10 ms, 1.048, 1.046; joint 2's input TV 0.946, 0.894,
-        # 0.939, 0.835, 0.924, 0.886.
-        "manipulator-regulation": {"IAE <= tuned": 1.1, "input TV u1": 1.1},
-        # IAE 1.010-1.012, 1.033 (no ISA flags), 1.002; joint 2's late error 0.816-0.840, 0.924,
-        # 0.748, its settling 0.833 but 1.0 (no ISA flags), its input TV 0.577-0.588, 0.799, 0.542.
-        "manipulator-regulation from [1, -1, 0, 0]": {"IAE <= tuned": 1.1, "late error x1 seg 0": 1.15,
-                                                      "settling x1 seg 0": 1.2, "input TV u1": 1.1},
-        # IAE 1.036-1.040; joint 2's settling 1.048, 1.095 at 10 ms and without ISA flags; its input
-        # TV 1.272, 1.276, 1.273, 1.342 at 10 ms, 1.552 (no ISA flags), 1.270.
-        "manipulator-regulation from [2.5, 0.5, 0, 0]": {"IAE <= tuned": 1.1, "settling x1 seg 0": 1.2,
-                                                         "input TV u1": 1.85},
-        # Joint 2's input TV 2.114, 1.714, 1.702, 1.649 at 10 ms, 1.801, 1.705.
-        "manipulator-servo": {"input TV u1": 2.6},
         # IAE 1.035 (four runs), 1.027, 1.054.
         "two-tank-levels": {"IAE <= tuned": 1.1},
         # IAE 1.215 (four runs), 1.211, 1.214; the late error after the inflow 2.621 (four runs),
@@ -124,19 +108,18 @@ def speed() -> float:
 
 
 def test_every_timed_case_is_named() -> None:
-    assert sorted(TIMED_CASES) == sorted(TIMED_MISSED) == sorted(SPEED_RANGE)
-    for budget_us, cases in TIMED_CASES.items():
-        assert cases and {c.label for c in cases} >= set(TIMED_MISSED[budget_us])
+    assert sorted(TIMED_MISSED) == sorted(SPEED_RANGE)
+    assert TIMED_CASES and {c.label for c in TIMED_CASES} >= set().union(*TIMED_MISSED.values())
 
 
-@pytest.mark.parametrize(("budget_us", "label"), [(budget_us, c.label) for budget_us in sorted(TIMED_CASES, reverse=True)
-                                                  for c in TIMED_CASES[budget_us]])
-def test_the_default_meets_its_bars_at_the_budget(budget_us: float, label: str, speed: float) -> None:
+@pytest.mark.parametrize("budget_us", sorted(TIMED_MISSED, reverse=True))
+@pytest.mark.parametrize("label", [c.label for c in TIMED_CASES])
+def test_the_default_meets_its_bars_at_the_budget(label: str, budget_us: float, speed: float) -> None:
     fastest, slowest = SPEED_RANGE[budget_us]
     if not fastest <= speed <= slowest:
         pytest.skip(f"one iteration costs {speed:.2f} x the {SPEED_REFERENCE_US} us the {budget_us / 1000:g} ms "
                     f"bars were measured for ({fastest:g}-{slowest:g} x): another machine's budget")
-    case = next(c for c in TIMED_CASES[budget_us] if c.label == label)
+    case = next(c for c in TIMED_CASES if c.label == label)
     result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True)
     where = f"{label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
     assert not control_bars.failures(result, TIMED_MISSED[budget_us].get(label, {}), where)
