@@ -191,6 +191,18 @@ def first_intervals(rows: dict, count: int) -> dict:
     return {key: value[:count * SAMPLES_PER_INTERVAL] for key, value in rows.items()}
 
 
+def add_smaller_training_logs(logs: Path, sizes: list[int]) -> None:
+    """Writes each missing `train-SIZE.npz` of `sizes` as the first intervals of the largest one,
+    as a first run with these sizes would have, so that a rerun with a size added keeps the
+    cached models of the others (the largest log and the models trained on it)."""
+    largest = None
+    for size in sizes:
+        path = logs / f"train-{size}.npz"
+        if not path.exists():
+            largest = largest or dict(np.load(logs / f"train-{max(sizes)}.npz"))
+            np.savez(path, **first_intervals(largest, size))
+
+
 # --- training ---------------------------------------------------------------------------------------
 
 @dataclass
@@ -444,6 +456,7 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
         for size in sizes:
             np.savez(logs / f"train-{size}.npz", **first_intervals(train["rows"], size))
         print(f"  logs of the real plant in {time.time() - started:.0f} s", flush=True)
+    add_smaller_training_logs(logs, sizes)
     test = dict(np.load(logs / "test.npz"))
     if not (logs / "validation.npz").exists():
         log = log_real_plant(case, VALIDATION_INTERVALS, seed=budget.seed + 3, noise=NOISE)

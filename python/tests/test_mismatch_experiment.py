@@ -109,6 +109,18 @@ def test_the_held_out_pick_is_the_lowest_held_out_score_per_size(tmp_path) -> No
             for r in rows] == [(200, "data", "data+physics", "data+physics"), (2000, "data+physics", "data", "data")]
 
 
+def test_a_size_added_later_gets_the_first_intervals_of_the_largest_log(tmp_path) -> None:
+    per = mismatch.SAMPLES_PER_INTERVAL
+    rows = {"x0": np.arange(10 * per * 2.0).reshape(10 * per, 2), "u": np.arange(10 * per * 1.0)}
+    np.savez(tmp_path / "train-10.npz", **rows)          # a first run with --sizes 10
+    mismatch.add_smaller_training_logs(tmp_path, [3, 10])
+    added = dict(np.load(tmp_path / "train-3.npz"))
+    for key, value in mismatch.first_intervals(rows, 3).items():
+        np.testing.assert_array_equal(added[key], value)
+    mismatch.add_smaller_training_logs(tmp_path, [3, 10])  # nothing missing: nothing rewritten
+    np.testing.assert_array_equal(dict(np.load(tmp_path / "train-3.npz"))["u"], rows["u"][:3 * per])
+
+
 def test_the_figure_draws_every_model_kind_and_the_picked_model(tmp_path) -> None:
     def model(kind: str, size: int, loop: float | None, error: float) -> dict:
         return {"kind": kind, "size": size, "held_out": loop, "noisy_self_loop": loop,
