@@ -46,6 +46,9 @@ def test_settings_errors_name_the_problem() -> None:
         pinnpid.AdaptivePid(MSD, {"gain_box": [0, 1]})
     with pytest.raises(ValueError, match="unknown value 'sometimes'"):
         pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "gain_schedule": "sometimes"})
+    for scale in ([1.0, 1.0], [1.0, 0.0, 1.0], [1.0, float("nan"), 1.0]):
+        with pytest.raises(ValueError, match="gain_regularization_scale must be empty or have one finite, positive entry"):
+            pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "gain_regularization_scale": scale})
     barrier = pinnpid.BUILTIN_PLANTS["msd"]["stability_constraint"]
     assert (barrier.mass, barrier.damping, barrier.stiffness) == (1.0, 0.5, 1.0)  # MassSpringDamper's defaults
     assert barrier([1.0, 1.0, 1.0]) == pytest.approx((1.0 + 0.5) * (1.0 + 1.0) - 1.0)
@@ -188,7 +191,7 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     plain = pinnpid.run_scenario("msd-servo", "adaptive", **base)
     for extra in ({"input_rate": 10.0}, {"gain_centre": "fixed"}, {"gain_smoothness": 0.1}, {"estimator": (1, 0, 0.3)},
                   {"learning_rate": 0.03}, {"error_penalty_width": 0.05}, {"carry_adam_moments": True},
-                  {"terminal_weight": 20.0}, {"input_weight": 10.0}):
+                  {"terminal_weight": 20.0}, {"input_weight": 10.0}, {"mu_scale": "box"}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
     assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
     assert plain["metrics"]["settings"]["adam_moments"] == "reset"  # every step, the paper's m = v = 0
@@ -203,6 +206,9 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     assert plain["metrics"]["settings"]["error_penalty_width"] == "0.000000 x box half-width"  # quadratic
     assert plain["metrics"]["settings"]["terminal_weight"] == "1.000000 x Q"  # Q_T = Q, the paper's
     assert plain["metrics"]["settings"]["input_weight"] == "1.000000 x R"  # the scenario's R
+    assert plain["metrics"]["settings"]["mu_scale"] == "one"  # the paper's ||F - F_c||^2
+    with pytest.raises(ValueError, match=r"unknown mu scale 'width' \(one, box\)"):
+        pinnpid.run_scenario("msd-servo", "adaptive", mu_scale="width", **base)
     with pytest.raises(ValueError, match="Q, Q_T and R must be finite and non-negative"):
         pinnpid.run_scenario("msd-servo", "adaptive", terminal_weight=-1.0, **base)
     with pytest.raises(ValueError, match="Q, Q_T and R must be finite and non-negative"):

@@ -385,6 +385,11 @@ class AdaptivePid {
       return "the weights Q, Q_T and R must be finite and non-negative";
     }
     if (!(s.regularization_weight >= Scalar(0))) return "regularization_weight must be non-negative";
+    if (s.gain_regularization_scale.size() != 0 &&
+        (s.gain_regularization_scale.size() != p || !s.gain_regularization_scale.allFinite() ||
+         !(s.gain_regularization_scale.array() > Scalar(0)).all())) {
+      return "gain_regularization_scale must be empty or have one finite, positive entry per gain";
+    }
     if (!s.setpoint_weight.allFinite() || !s.derivative_setpoint_weight.allFinite()) {
       return "setpoint_weight and derivative_setpoint_weight must be finite";
     }

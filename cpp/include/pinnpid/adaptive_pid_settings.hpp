@@ -238,6 +238,11 @@ struct AdaptivePidSettings {
   StateVector error_penalty_width = StateVector::Zero(state_size_);
   Scalar regularization_weight = Scalar(1);           // mu
   GainRegularization gain_regularization = GainRegularization::kTowardsZero;  // F_c of Theta
+  // Scale s_a of each gain in Theta = sum_a ((F_a - F_c,a) / s_a)^2, so that gains of different
+  // units (Kp in V/rad beside Kd in V s/rad) are pulled alike, e.g. the largest magnitude
+  // each gain's box allows.
+  // Empty: s = 1, the paper's ||F - F_c||^2. Each entry finite and > 0.
+  GainVector gain_regularization_scale;
   // Diagonal of S in the input-rate term (dT/2) sum_j (u_j - u_{j-1})' S (u_j - u_{j-1}),
   // u_{-1} the input applied in the last interval. 0: the paper's problem, no rate term.
   InputVector input_rate_weight = InputVector::Zero(input_size_);

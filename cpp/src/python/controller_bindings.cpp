@@ -184,6 +184,7 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "input_weight") s.input_weight = vector_from(v, m_, key);
     else if (key == "terminal_weight") s.terminal_weight = vector_from(v, n_, key);
     else if (key == "regularization_weight") s.regularization_weight = real();
+    else if (key == "gain_regularization_scale") s.gain_regularization_scale = vector_from(v, -1, key);
     else if (key == "reference_init") s.reference_init = vector_from(v, n_, key);
     else if (key == "input_rate_weight") s.input_rate_weight = vector_from(v, m_, key);
     else if (key == "gain_smoothness_weight") s.gain_smoothness_weight = real();
@@ -334,6 +335,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "horizon") options.horizon = py::cast<int>(value);
     else if (key == "preview") options.preview = py::cast<bool>(value);
     else if (key == "mu") options.regularization = py::cast<double>(value);
+    else if (key == "mu_scale") options.mu_scale = py::cast<std::string>(value);
     else if (key == "input_rate") options.input_rate_weight = py::cast<double>(value);
     else if (key == "relative_input_rate") options.relative_input_rate = py::cast<double>(value);
     else if (key == "gain_centre") options.gain_centre = py::cast<std::string>(value);
@@ -507,7 +509,7 @@ void bind_controller(py::module_& mod) {
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
-          "derivative, quadrature, horizon, preview, mu, preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, carry_adam_moments, "
+          "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, carry_adam_moments, "
           "derivative_filter, anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), terminal_weight (x Q), input_weight (x R), gains, barrier, "
           "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "

@@ -141,6 +141,11 @@ class AdaptiveLoop : public LoopController {
     s.derivative_signal = parse_derivative(options.derivative);
     s.quadrature = parse_quadrature(options.quadrature);
     s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
+    if (options.mu_scale == "box") {
+      s.gain_regularization_scale = sc.gain_lower.cwiseAbs().cwiseMax(sc.gain_upper.cwiseAbs()).cwiseMax(1e-12);
+    } else if (options.mu_scale != "one") {
+      throw std::invalid_argument("unknown mu scale '" + options.mu_scale + "' (one, box)");
+    }
     if (options.input_rate_weight != 0.0) {
       s.input_rate_weight.setConstant(options.input_rate_weight);
     } else {
@@ -747,6 +752,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                         ? std::to_string(options.input_rate_weight)
                                         : std::to_string(options.relative_input_rate) + " x R"},
                      {"gain_centre", options.gain_centre},
+                     {"mu_scale", options.mu_scale},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
                      {"learning_rate", std::to_string(options.learning_rate > 0.0 ? options.learning_rate : AdamSettings{}.learning_rate)},
                      {"adam_moments", options.carry_adam_moments ? "carried" : "reset"},

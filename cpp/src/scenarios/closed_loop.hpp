@@ -69,6 +69,11 @@ struct RunOptions {
   std::string quadrature = "trapezoid";        // trapezoid | simpson
   int horizon = -1;                             // < 0: the preset's (offset-free: 10), else the scenario's
   double regularization = -1.0;                 // mu of Theta; < 0: the scenario's
+  // The scale of each gain in Theta (AdaptivePidSettings::gain_regularization_scale): "one",
+  // the paper's ||F - F_c||^2, or "box", the largest magnitude the gain box allows that gain
+  // (max(|lower|, |upper|)), so that mu weighs each gain by its share of that whatever its
+  // units (the dc-motor's Kp up to 30 V/rad beside its Kd up to 5 V s/rad).
+  std::string mu_scale = "one";
   // The terms beyond the paper (AdaptivePidSettings): S on every input, the centre of Theta
   // (zero | initial | last | fixed | tuned: initial gains = the scenario's fixed or tuned PID
   // gains), the

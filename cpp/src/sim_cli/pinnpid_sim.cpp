@@ -5,7 +5,7 @@
 //               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
-//               [--horizon N] [--mu MU] [--input-rate S | --relative-input-rate S/R] [--gain-centre zero|initial|fixed|tuned|last]
+//               [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S | --relative-input-rate S/R] [--gain-centre zero|initial|fixed|tuned|last]
 //               [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--preview]
 //               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--error-penalty-width D] [--terminal-weight K] [--input-weight K]
@@ -74,7 +74,7 @@ void usage(std::ostream& out) {
          "         [--preset offset-free|paper (default offset-free)]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
-         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--input-rate S]\n"
+         "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
          "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
@@ -122,6 +122,7 @@ int main(int argc, char** argv) {
       else if (flag == "--deterministic") options.deterministic = true;
       else if (flag == "--preview") options.preview = true;
       else if (flag == "--mu") options.regularization = parse_double(flag, value());
+      else if (flag == "--mu-scale") options.mu_scale = value();
       else if (flag == "--input-rate") options.input_rate_weight = parse_double(flag, value());
       else if (flag == "--relative-input-rate") options.relative_input_rate = parse_double(flag, value());
       else if (flag == "--gain-centre") options.gain_centre = value();

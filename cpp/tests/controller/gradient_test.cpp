@@ -65,15 +65,17 @@ std::vector<Case> cases() {
 }
 
 // The terms beyond the paper's (P6), with weights large enough to matter in the gradient:
-// S (input rate) from a non-zero previous input, Theta centred on the initial gains, the
-// smoothness of the per-step schedule, and the pseudo-Huber error penalty (width 0.1: the
-// saturating cases' errors far beyond it, the others' within it).
+// S (input rate) from a non-zero previous input, Theta centred on the initial gains with a
+// scale per gain (the gain box's widths, which differ between Kp, Ki and Kd), the smoothness
+// of the per-step schedule, and the pseudo-Huber error penalty (width 0.1: the saturating
+// cases' errors far beyond it, the others' within it).
 template <class Settings>
 void set_extra_terms(Settings& s, double previous_input) {
   s.error_penalty_width.setConstant(0.1);
   s.input_rate_weight.setConstant(1.0);
   s.gain_smoothness_weight = 0.3;
   s.gain_regularization = pinnpid::GainRegularization::kTowardsInitialGains;
+  s.gain_regularization_scale = (s.gain_upper - s.gain_lower).cwiseMax(0.1);
   s.initial_input.setConstant(previous_input);
 }
 

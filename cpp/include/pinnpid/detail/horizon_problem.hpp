@@ -183,6 +183,11 @@ class HorizonProblem {
     tracking_rate_ = back_calculation_ ? settings.dt / settings.tracking_time_constant : Scalar(0);
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
+    theta_weight_.fill(Scalar(1));
+    for (int a = 0; a < static_cast<int>(settings.gain_regularization_scale.size()); ++a) {
+      const Scalar scale = settings.gain_regularization_scale(a);
+      theta_weight_[static_cast<std::size_t>(a)] = Scalar(1) / (scale * scale);
+    }
     quadrature_ = settings.quadrature;
     saturation_ = settings.saturation;
     use_vjp_ = kHasVjp && settings.model_derivative == ModelDerivative::kVectorJacobianProduct;
@@ -297,8 +302,9 @@ class HorizonProblem {
     Scalar theta = Scalar(0);
     for (int a = 0; a < gains_; ++a) {
       const Scalar d = gains[a] - gain_centre_[static_cast<std::size_t>(a)];
-      theta += d * d;
-      if (gradient) gradient[a] = Scalar(2) * d;
+      const Scalar w = theta_weight_[static_cast<std::size_t>(a)];
+      theta += w * d * d;
+      if (gradient) gradient[a] = Scalar(2) * w * d;
     }
     if (Constraint::kActive) {
       std::array<Scalar, static_cast<std::size_t>(kMaxGains)> dg{};
@@ -628,6 +634,7 @@ class HorizonProblem {
   bool back_calculation_ = false;
   Scalar tracking_rate_ = Scalar(0);  // dT / T_t
   std::array<Scalar, static_cast<std::size_t>(kMaxGains)> gain_centre_{};
+  std::array<Scalar, static_cast<std::size_t>(kMaxGains)> theta_weight_{};  // 1 / s_a^2 of Theta
   Quadrature quadrature_ = Quadrature::kTrapezoid;
   InputSaturation saturation_ = InputSaturation::kSmooth;
   InputVector input_lower_;
