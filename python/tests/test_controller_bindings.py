@@ -207,6 +207,12 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
     assert plain["metrics"]["settings"]["terminal_weight"] == "1.000000 x Q"  # Q_T = Q, the paper's
     assert plain["metrics"]["settings"]["input_weight"] == "1.000000 x R"  # the scenario's R
     assert plain["metrics"]["settings"]["mu_scale"] == "one"  # the paper's ||F - F_c||^2
+    # "box" divides each gain by the largest magnitude of its box, 5 on the MSD ([0, 5]): 25 x mu
+    # with it is the paper's mu in exact arithmetic (8e-13 apart here), 9 x mu is not (0.35).
+    boxed = pinnpid.run_scenario("msd-servo", "adaptive", mu_scale="box", mu=25 * 0.01, **base)
+    np.testing.assert_allclose(boxed["input"], pinnpid.run_scenario("msd-servo", "adaptive", mu=0.01, **base)["input"],
+                               rtol=0, atol=1e-9)
+    assert boxed["metrics"]["settings"]["mu_scale"] == "box"
     with pytest.raises(ValueError, match=r"unknown mu scale 'width' \(one, box\)"):
         pinnpid.run_scenario("msd-servo", "adaptive", mu_scale="width", **base)
     with pytest.raises(ValueError, match="Q, Q_T and R must be finite and non-negative"):

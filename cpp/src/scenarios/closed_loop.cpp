@@ -142,7 +142,9 @@ class AdaptiveLoop : public LoopController {
     s.quadrature = parse_quadrature(options.quadrature);
     s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
     if (options.mu_scale == "box") {
-      s.gain_regularization_scale = sc.gain_lower.cwiseAbs().cwiseMax(sc.gain_upper.cwiseAbs()).cwiseMax(1e-12);
+      // A gain whose box is {0} cannot move: scale 1 there rather than a weight of 1/0.
+      s.gain_regularization_scale = sc.gain_lower.cwiseAbs().cwiseMax(sc.gain_upper.cwiseAbs()).unaryExpr(
+          [](double magnitude) { return magnitude > 0.0 ? magnitude : 1.0; });
     } else if (options.mu_scale != "one") {
       throw std::invalid_argument("unknown mu scale '" + options.mu_scale + "' (one, box)");
     }
