@@ -192,9 +192,9 @@ def first_intervals(rows: dict, count: int) -> dict:
 
 
 def add_smaller_training_logs(logs: Path, sizes: list[int]) -> None:
-    """Writes each missing `train-SIZE.npz` of `sizes` as the first intervals of the largest one,
-    as a first run with these sizes would have, so that a rerun with a size added keeps the
-    cached models of the others (the largest log and the models trained on it)."""
+    """Writes each missing `train-SIZE.npz` of `sizes` as the first intervals of the largest one:
+    after a fresh log every smaller size, and on a rerun with a size added only that one, so
+    that the cached models of the others (the largest log and the models trained on it) stay."""
     largest = None
     for size in sizes:
         path = logs / f"train-{size}.npz"
@@ -453,8 +453,7 @@ def run_plant(case: Mismatch, out: Path, sizes: list[int], budget: Budget, jobs:
         train = log_real_plant(case, max(sizes), seed=budget.seed + 1, noise=NOISE)
         test = log_real_plant(case, TEST_INTERVALS, seed=budget.seed + 2, noise=0.0)
         np.savez(logs / "test.npz", starts=test["starts"], inputs=test["inputs"], ends=test["ends"])
-        for size in sizes:
-            np.savez(logs / f"train-{size}.npz", **first_intervals(train["rows"], size))
+        np.savez(logs / f"train-{max(sizes)}.npz", **train["rows"])   # the smaller ones: below
         print(f"  logs of the real plant in {time.time() - started:.0f} s", flush=True)
     add_smaller_training_logs(logs, sizes)
     test = dict(np.load(logs / "test.npz"))
