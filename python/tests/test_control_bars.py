@@ -12,7 +12,7 @@ and one with -ffp-contract=off beside -march=x86-64-v3. On the MSD and the dc-mo
 value agrees to 1e-6 between them. On the manipulator and the two tanks the closed loop
 amplifies the rounding over its 100 optimiser iterations per step and its hundreds of steps:
 joint 2's input TV on manipulator-regulation 0.93, 1.37 and 0.88 x its bound, the two tanks'
-third level step's late error 0.11, 0.50 and 0.56 x. Such values do not carry from one build to
+third level step's late error 0.48, 0.41 and 0.26 x. Such values do not carry from one build to
 the next: their bounds below only catch a regression beyond what rounding alone does, and the
 timed table of docs/results.md is the evidence for them. Each ratio is the largest build's value / bound plus the builds' spread (largest - smallest),
 rounded up to the next 0.05 that leaves at least 0.01; a bar whose sum stays below 1 must be
@@ -57,20 +57,20 @@ MISSED = {
     # Every bar, the Routh-Hurwitz margin included (min 0.0075 on the default build with the
     # barrier's ramp ending at 0.1; 0.0130, 0.0123, 0.0137 on the three builds before).
     "msd-servo-stable": {},
+    # Every bar since the preset's mu is dT/2 x R (2.5e-6 here; 1e-3 before, which held Kp
+    # down): the IAEs 0.842, 0.889, 0.849 of the tuned PID's on regulation, 0.964 and 0.927 on
+    # the servo cases, the same to 1e-6 on the three builds.
     "dc-motor-regulation": {},
-    # IAE 1.055 against the tuned PID (the grid's gains 12, 0, 1.3 beat the model here).
-    "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
+    "dc-motor-regulation from [1, 0, 0, 0]": {},
     "dc-motor-regulation from [-1.5, 0, 0, 0]": {},
-    # At 100 iterations per step the servo's IAE is 1.034 and 1.054 of the tuned PID's (timed at
-    # 20 ms, with more iterations, 0.85: docs/results.md).
-    "dc-motor-servo": {"IAE <= tuned": 1.05},
-    "dc-motor-servo from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
-    # The grid-tuned PID was chosen on this scenario for IAE: 1.058, 1.044, 1.040. The third
-    # level step ends 0.11, 0.50, 0.56 x the SIMC PID's late error (met, not with the room).
-    "two-tank-levels": {"IAE <= tuned": 1.1, "late error x0 seg 2": 1.05},
+    "dc-motor-servo": {},
+    "dc-motor-servo from [1, 0, 0, 0]": {},
+    # The grid-tuned PID was chosen on this scenario for IAE: 1.045, 1.044, 1.044. The third
+    # level step ends 0.48, 0.41, 0.26 x the SIMC PID's late error (met with the room).
+    "two-tank-levels": {"IAE <= tuned": 1.1},
     # The bias's change detector follows the inflow (without it 2.80 x), but the 50 s horizon
     # sees little of the upper tank's lag and the level undershoots (IAE 163 at the horizon of
-    # 20): IAE 1.278, 1.274, 1.275; the late error after the inflow step 2.60, 2.63, 2.67 x the
+    # 20): IAE 1.275, 1.274, 1.275; the late error after the inflow step 2.63, 2.61, 2.54 x the
     # SIMC PID's (0.037 cm against 0.014).
     "two-tank-disturbance": {"IAE <= tuned": 1.3, "late error x0 seg 1": 2.75},
 }

@@ -263,6 +263,23 @@ def test_the_relative_input_rate_is_a_multiple_of_the_input_weight() -> None:
     assert fixed["metrics"]["settings"]["preset"] == "-"
 
 
+def test_the_offset_free_presets_mu_is_half_the_interval_times_the_input_weight() -> None:
+    # mu = dT/2 x the mean of R: a unit of Theta costs what a unit of u'R u costs over one
+    # interval (1e-3 on the paper's plants, dT = 0.2 s and R = 0.01).
+    base = {"deterministic": True, "max_iterations": 5}
+    for scenario, mu in [("manipulator-regulation", 1e-3), ("msd-servo", 1e-3), ("dc-motor-servo", 2.5e-6),
+                         ("two-tank-levels", 2.5e-3)]:
+        default = pinnpid.run_scenario(scenario, "adaptive", **base)
+        assert default["metrics"]["settings"]["mu"] == f"{mu:.6g}", scenario
+        np.testing.assert_array_equal(default["input"], pinnpid.run_scenario(scenario, "adaptive", mu=mu, **base)["input"])
+    dc_motor = pinnpid.run_scenario("dc-motor-servo", "adaptive", **base)
+    assert not np.array_equal(dc_motor["input"],
+                              pinnpid.run_scenario("dc-motor-servo", "adaptive", mu=1e-3, **base)["input"])
+    # The paper preset keeps the scenario's mu.
+    paper = pinnpid.run_scenario("dc-motor-servo", "adaptive", preset="paper", **base)
+    assert paper["metrics"]["settings"]["mu"] == "0.01"
+
+
 def test_the_pid_block_api_from_python() -> None:
     msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 0,
            "derivative_setpoint_weight": [0.0, 1.0], "setpoint_weight": [1.0, 1.0], "innovation_limit": 0.0}

@@ -6,15 +6,16 @@ timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main su
 
 The cases (TIMED_CASES): every registered case but the manipulator's. On the MSD and the dc-motor
 a run's bars follow the iterations a step gets: three runs at 20 ms on one machine agree to the
-printed digits (most steps stop on the gain tolerance, after a median of 175-650 iterations,
-before the budget), three at 2 ms within 4 % (dc-motor-servo's IAE 0.907-0.939 of the tuned
-PID's). The two tanks' runs at 20 ms agree to the printed digits too (300 iterations per step,
-the gain tolerance), at 2 ms within 3 % (IAE 1.051-1.055 and 1.201-1.228 of the tuned PID's).
+printed digits (most steps stop on the gain tolerance before the budget, after a median of
+175-650 iterations on the MSD, 200-280 on the dc-motor's regulation, 1370-1860 on its servo),
+three at 2 ms within 4 % (dc-motor-servo's IAE 0.865-0.893 of the tuned PID's). The two tanks'
+runs at 20 ms agree to the printed digits too (the scenarios' 300 iterations per step), at 2 ms
+within 3 % (IAE 1.028-1.058 and 1.211-1.230 of the tuned PID's).
 On the manipulator the closed loop amplifies rounding and timing from run to run: at 2 ms 1 to 5
 of 7 bars on regulation in four runs (docs/results.md); at 20 ms joint 2's input TV on
 regulation was 0.84-0.95 x its bound in six runs (three on the default build, one at 10 ms, one
-on each other rounding build; 233-406 iterations per step, median) and 1.62 x in a fresh-clone
-CI run on the same idle machine (318). So a timed run there is evidence for its table, not a
+on each other rounding build; 233-406 iterations per step, median), 1.62 x in a fresh-clone
+CI run on the same idle machine (318) and 2.55 x in a table run of stop 32 (318). So a timed run there is evidence for its table, not a
 test.
 
 What a budget buys depends on the machine: one iteration costs SPEED_REFERENCE_US here (the 2-core
@@ -22,15 +23,16 @@ AMD EPYC of docs/results.md's runs, the other core busy; `median_us_per_iteratio
 bars were measured at budgets that stand for machines within SPEED_RANGE of it (a machine 1.25 x
 slower gets at 2 ms what this one gets at 1.6 ms); where this machine's cost per iteration is
 outside a budget's range its check skips, naming the measured cost. Below that range the bars
-move (at 1 ms here the dc-motor's two servo cases end 1.02 and 1.04 x the tuned PID's IAE, at
-0.7 ms 1.10 and 1.13 x).
+move (at 0.7 ms here the dc-motor's servo ends 1.004 x the tuned PID's IAE; at 1 ms its two
+servo cases 0.96 and 0.93 x).
 
 TIMED_MISSED: the bars each budget misses, or meets with less room than the runs' spread, with the
 largest value / bound accepted, by test_control_bars.py's rule (largest value / bound over the runs
 plus their spread, rounded up to the next 0.05 that leaves at least 0.01). The comments give the
 value / bound at each measured budget (`tools/control_bars.py --case C --budget-us B
 --mpc-deterministic`). The tanks' runs include one on each of the other two rounding builds of
-test_control_bars.py (no ISA flags; no FMA contraction) at each budget."""
+test_control_bars.py (no ISA flags; no FMA contraction) at 20 ms and the one without FMA
+contraction at 2 ms (without ISA flags an iteration costs twice as much, outside SPEED_RANGE)."""
 from __future__ import annotations
 
 import importlib.util
@@ -60,32 +62,30 @@ TIMED_MISSED = {
         # IAE 0.975 (three runs), 0.948 at 10 ms: met, not with the spread's room. The second
         # step's late error 1.152, 1.067 at 10 ms.
         "msd-servo from [0.8, 0]": {"IAE <= tuned": 1.05, "late error x0 seg 1": 1.25},
-        # The grid's gains 12, 0, 1.3 beat the model here: 1.055 (every run).
-        "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
-        # Runs (stop 29): three at 20 ms, one at 10 ms, one on each other rounding build at 20 ms.
-        # IAE 1.035 (four runs), 1.027, 1.054.
-        "two-tank-levels": {"IAE <= tuned": 1.1},
-        # IAE 1.215 (four runs), 1.211, 1.214; the late error after the inflow 2.621 (four runs),
-        # 2.575, 2.602.
-        "two-tank-disturbance": {"IAE <= tuned": 1.25, "late error x0 seg 1": 2.7},
+        # Runs (stop 32, mu = dT/2 x R): three at 20 ms, one at 10 ms, one on each other
+        # rounding build at 20 ms. IAE 1.028 (four runs), 1.030, 1.024.
+        "two-tank-levels": {"IAE <= tuned": 1.05},
+        # IAE 1.215 (four runs), 1.216, 1.221; the late error after the inflow 2.576 (four runs),
+        # 2.518, 2.621.
+        "two-tank-disturbance": {"IAE <= tuned": 1.25, "late error x0 seg 1": 2.75},
     },
     2000.0: {  # runs: three at 2 ms, one at 1.6 ms, one at 4 ms
         # IAE 0.893, 0.893, 0.893, 0.894, 0.948 at 4 ms; late error 0.953, 0.953, 0.951, 0.945,
         # 1.069 at 4 ms.
         "msd-servo from [0.8, 0]": {"IAE <= tuned": 1.05, "late error x0 seg 1": 1.25},
-        # 1.058 (three runs), 1.056, 1.055.
-        "dc-motor-regulation from [1, 0, 0, 0]": {"IAE <= tuned": 1.1},
-        # 0.907, 0.939, 0.907, 0.941, 0.867 at 4 ms; from [1, 0, 0, 0] 0.920, 0.925, 0.925, 0.953,
-        # 0.872: met, not with the spread's room.
-        "dc-motor-servo": {"IAE <= tuned": 1.05},
-        "dc-motor-servo from [1, 0, 0, 0]": {"IAE <= tuned": 1.05},
-        # Runs (stop 29): three at 2 ms, one at 1.6 ms, one at 4 ms, one on each other rounding
-        # build at 2 ms. IAE 1.055, 1.051, 1.053, 1.056, 1.035, 1.101 (no ISA flags), 1.060; the
-        # third step's late error 0.627, 0.264, 0.269, 0.329, 0.053, 0.250, 0.072.
-        "two-tank-levels": {"IAE <= tuned": 1.2, "late error x0 seg 2": 1.25},
-        # IAE 1.226, 1.228, 1.201, 1.236, 1.215, 1.286, 1.240; the late error after the inflow
-        # 2.657, 2.575, 2.544, 2.563, 2.621, 2.364, 2.622.
-        "two-tank-disturbance": {"IAE <= tuned": 1.4, "late error x0 seg 1": 3.0},
+        # The dc-motor meets every bar with the spread's room (stop 32: servo IAE 0.893, 0.866,
+        # 0.865, 0.897 at 1.6 ms, 0.835 at 4 ms, 0.864 without FMA contraction).
+        # Runs (stop 32): three at 2 ms, one at 1.6 ms, one at 4 ms, one without FMA contraction
+        # at 2 ms; IAE 1.054, 1.054, 1.052, 1.053, 1.028, 1.053, and in eight more at 2 ms
+        # 1.044-1.058. The third step's late error 0.418, 0.328, 0.374, 0.471, 0.325, 0.158, and
+        # 0.12-0.70 in the eight, but for one at 1.026 (with mu = 1e-3, six runs beside them:
+        # 0.08-0.56). (The build without ISA flags ran about 100 iterations per step at 2 ms
+        # against 200-215, a machine 2 x slower, outside SPEED_RANGE, where this check skips:
+        # IAE 1.049, disturbance 1.275 and 2.645.)
+        "two-tank-levels": {"IAE <= tuned": 1.1, "late error x0 seg 2": 1.95},
+        # IAE 1.230, 1.226, 1.226, 1.211, 1.215, 1.229; the late error after the inflow 2.602,
+        # 2.669, 2.564, 2.573, 2.576, 2.609.
+        "two-tank-disturbance": {"IAE <= tuned": 1.3, "late error x0 seg 1": 2.8},
     },
 }
 

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <complex>
+#include <cstdio>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -37,6 +38,14 @@ namespace {
 // runtime-sized model.
 using RuntimeNet = CapacityMlp<double>;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Six significant digits: std::to_string's fixed six decimals would print the dc-motor's mu,
+// 2.5e-6, as 0.000003.
+std::string significant(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.6g", value);
+  return text;
+}
 
 struct ControllerOutput {
   Eigen::VectorXd input, gains;
@@ -643,7 +652,11 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   }
   if (options.preset == "paper" || options.controller != "adaptive") return options;
   if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
-  if (options.regularization < 0.0) options.regularization = 1e-3;
+  // Theta is charged once per step and the stage cost dT/2 (e'Q e + u'R u + du'S du) per
+  // interval, so mu = dT/2 x the mean of R weighs a unit of ||F - F_c||^2 as a unit of u'R u
+  // over one interval: 1e-3 on the manipulator and the MSD, 2.5e-6 on the dc-motor, 2.5e-3 on
+  // the two tanks. A mu of 1e-3 on every plant held the dc-motor's Kp down (docs/results.md).
+  if (options.regularization < 0.0) options.regularization = 0.5 * sc.dt * sc.input_weight.mean();
   // 10 steps instead of the scenario's 20: more bars met at 100 deterministic iterations (10
   // steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each iteration costs
   // half as much (docs/results.md).
@@ -751,7 +764,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"derivative", options.derivative},
                      {"quadrature", options.quadrature},
                      {"preview", options.preview ? "true" : "false"},
-                     {"mu", std::to_string(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
+                     {"mu", significant(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
                      {"input_rate", options.input_rate_weight != 0.0 || options.relative_input_rate == 0.0
                                         ? std::to_string(options.input_rate_weight)
                                         : std::to_string(options.relative_input_rate) + " x R"},

@@ -48,9 +48,9 @@ struct RunOptions {
   // Applies to the adaptive controller only. "offset-free" (the default: it meets more of the
   // control-quality bars than "paper" at 20 ms and at 2 ms, docs/results.md) fills what is not
   // given with the formulation of issue 15: input-rate S = 3000 R (30 on the manipulator and
-  // the MSD), mu = 1e-3, a horizon of 10 steps, the barrier's ramp ending at rho = 0.1, and
-  // the state estimator chosen by the declared
-  // sensor noise: none -> state gain 1 with the model bias (0.3), which removes the model's own
+  // the MSD), mu = dT/2 x the mean of R (1e-3 on the manipulator and the MSD), a horizon of 10
+  // steps, the barrier's ramp ending at rho = 0.1, and the state estimator chosen by the
+  // declared sensor noise: none -> state gain 1 with the model bias (0.3), which removes the model's own
   // bias; noisy -> state gain 0.05, which averages the noise through the model, with the model
   // bias (0.05) learnt from consecutive measurements (an output disturbance cannot stand for an
   // inflow into a tank, which integrates it). "paper": the paper's (P6) with this project's
@@ -68,7 +68,7 @@ struct RunOptions {
   std::string derivative = "error-difference";  // error-difference | velocity-error
   std::string quadrature = "trapezoid";        // trapezoid | simpson
   int horizon = -1;                             // < 0: the preset's (offset-free: 10), else the scenario's
-  double regularization = -1.0;                 // mu of Theta; < 0: the scenario's
+  double regularization = -1.0;                 // mu of Theta; < 0: the preset's, else the scenario's
   // The scale of each gain in Theta (AdaptivePidSettings::gain_regularization_scale): "one",
   // the paper's ||F - F_c||^2, or "box", the largest magnitude the gain box allows that gain
   // (max(|lower|, |upper|)), so that mu weighs each gain by its share of that whatever its
