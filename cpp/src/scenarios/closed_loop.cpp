@@ -655,10 +655,11 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   // Theta is charged once per step and the stage cost dT/2 (e'Q e + u'R u + du'S du) per
   // interval, so mu = dT/2 x the mean of R weighs a unit of ||F - F_c||^2 as a unit of u'R u
   // over one interval: 1e-3 on the manipulator and the MSD, 2.5e-6 on the dc-motor, 2.5e-3 on
-  // the two tanks. A mu of 1e-3 on every plant held the dc-motor's Kp down (docs/results.md).
+  // the two tanks. A mu of 1e-3 on every plant held the dc-motor's Kp down (docs/results.md;
+  // the smaller mu's cost, friction hunting after the dc-motor's friction doubles: docs/mismatch.md).
   if (options.regularization < 0.0) options.regularization = 0.5 * sc.dt * sc.input_weight.mean();
-  // 10 steps instead of the scenario's 20: more bars met at 100 deterministic iterations (10
-  // steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each iteration costs
+  // 10 steps instead of the scenario's 20: more bars met at 100 deterministic iterations (with
+  // mu = 1e-3, 10 steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each iteration costs
   // half as much (docs/results.md).
   if (options.horizon <= 0) options.horizon = 10;
   // The barrier's ramp ends at 1/rho = 10 instead of the paper's 1e3: a step at a budget runs

@@ -50,8 +50,8 @@ struct RunOptions {
   // given with the formulation of issue 15: input-rate S = 3000 R (30 on the manipulator and
   // the MSD), mu = dT/2 x the mean of R (1e-3 on the manipulator and the MSD), a horizon of 10
   // steps, the barrier's ramp ending at rho = 0.1, and the state estimator chosen by the
-  // declared sensor noise: none -> state gain 1 with the model bias (0.3), which removes the model's own
-  // bias; noisy -> state gain 0.05, which averages the noise through the model, with the model
+  // declared sensor noise: none -> state gain 1 with the model bias (0.3), which removes the
+  // model's own bias; noisy -> state gain 0.05, which averages the noise through the model, with the model
   // bias (0.05) learnt from consecutive measurements (an output disturbance cannot stand for an
   // inflow into a tank, which integrates it). "paper": the paper's (P6) with this project's
   // per-step gains and mu = 0.01, nothing filled in (the reproduction tables).
