@@ -15,8 +15,8 @@ On the manipulator the closed loop amplifies rounding and timing from run to run
 of 7 bars on regulation in four runs (docs/results.md); at 20 ms joint 2's input TV on
 regulation was 0.84-0.95 x its bound in six runs (three on the default build, one at 10 ms, one
 on each other rounding build; 233-406 iterations per step, median), 1.62 x in a fresh-clone
-CI run on the same idle machine (318) and 2.55 x in a table run of stop 32 (318). So a timed run there is evidence for its table, not a
-test.
+CI run on the same idle machine (318) and 2.55 x in a table run of stop 32 (318). So a timed
+run there is evidence for its table, not a test.
 
 What a budget buys depends on the machine: one iteration costs SPEED_REFERENCE_US here (the 2-core
 AMD EPYC of docs/results.md's runs, the other core busy; `median_us_per_iteration` below). The
