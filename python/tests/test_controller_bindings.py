@@ -267,13 +267,14 @@ def test_the_offset_free_presets_mu_is_half_the_interval_times_the_input_weight(
     # mu = dT/2 x the mean of R: a unit of Theta costs what a unit of u'R u costs over one
     # interval (1e-3 on the paper's plants, dT = 0.2 s and R = 0.01).
     base = {"deterministic": True, "max_iterations": 5}
+    defaults = {}
     for scenario, mu in [("manipulator-regulation", 1e-3), ("msd-servo", 1e-3), ("dc-motor-servo", 2.5e-6),
                          ("two-tank-levels", 2.5e-3)]:
-        default = pinnpid.run_scenario(scenario, "adaptive", **base)
-        assert default["metrics"]["settings"]["mu"] == f"{mu:.6g}", scenario
-        np.testing.assert_array_equal(default["input"], pinnpid.run_scenario(scenario, "adaptive", mu=mu, **base)["input"])
-    dc_motor = pinnpid.run_scenario("dc-motor-servo", "adaptive", **base)
-    assert not np.array_equal(dc_motor["input"],
+        defaults[scenario] = pinnpid.run_scenario(scenario, "adaptive", **base)
+        assert defaults[scenario]["metrics"]["settings"]["mu"] == f"{mu:.6g}", scenario
+        np.testing.assert_array_equal(defaults[scenario]["input"],
+                                      pinnpid.run_scenario(scenario, "adaptive", mu=mu, **base)["input"])
+    assert not np.array_equal(defaults["dc-motor-servo"]["input"],
                               pinnpid.run_scenario("dc-motor-servo", "adaptive", mu=1e-3, **base)["input"])
     # The paper preset keeps the scenario's mu.
     paper = pinnpid.run_scenario("dc-motor-servo", "adaptive", preset="paper", **base)

@@ -4,7 +4,6 @@
 #include <chrono>
 #include <cmath>
 #include <complex>
-#include <cstdio>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -38,14 +37,6 @@ namespace {
 // runtime-sized model.
 using RuntimeNet = CapacityMlp<double>;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-// Six significant digits: std::to_string's fixed six decimals would print the dc-motor's mu,
-// 2.5e-6, as 0.000003.
-std::string significant(double value) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.6g", value);
-  return text;
-}
 
 struct ControllerOutput {
   Eigen::VectorXd input, gains;
@@ -656,11 +647,12 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   // interval, so mu = dT/2 x the mean of R weighs a unit of ||F - F_c||^2 as a unit of u'R u
   // over one interval: 1e-3 on the manipulator and the MSD, 2.5e-6 on the dc-motor, 2.5e-3 on
   // the two tanks. A mu of 1e-3 on every plant held the dc-motor's Kp down (docs/results.md;
-  // the smaller mu's cost, friction hunting after the dc-motor's friction doubles: docs/mismatch.md).
+  // the smaller mu's cost at 100 fixed iterations per step, friction hunting after the
+  // dc-motor's friction doubles: docs/mismatch.md).
   if (options.regularization < 0.0) options.regularization = 0.5 * sc.dt * sc.input_weight.mean();
   // 10 steps instead of the scenario's 20: more bars met at 100 deterministic iterations (with
-  // mu = 1e-3, 10 steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each iteration costs
-  // half as much (docs/results.md).
+  // mu = 1e-3, 10 steps: 74 of 87; 5, 15, 20: 69, 70, 69) and at both budgets, where each
+  // iteration costs half as much (docs/results.md).
   if (options.horizon <= 0) options.horizon = 10;
   // The barrier's ramp ends at 1/rho = 10 instead of the paper's 1e3: a step at a budget runs
   // 200-600 iterations, all but the ramp's 100 at the end weight, and 1e3 there pushes Ki
@@ -765,7 +757,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"derivative", options.derivative},
                      {"quadrature", options.quadrature},
                      {"preview", options.preview ? "true" : "false"},
-                     {"mu", significant(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
+                     {"mu", number_text(options.regularization >= 0.0 ? options.regularization : sc.regularization)},
                      {"input_rate", options.input_rate_weight != 0.0 || options.relative_input_rate == 0.0
                                         ? std::to_string(options.input_rate_weight)
                                         : std::to_string(options.relative_input_rate) + " x R"},

@@ -51,9 +51,9 @@ struct RunOptions {
   // the MSD), mu = dT/2 x the mean of R (1e-3 on the manipulator and the MSD), a horizon of 10
   // steps, the barrier's ramp ending at rho = 0.1, and the state estimator chosen by the
   // declared sensor noise: none -> state gain 1 with the model bias (0.3), which removes the
-  // model's own bias; noisy -> state gain 0.05, which averages the noise through the model, with the model
-  // bias (0.05) learnt from consecutive measurements (an output disturbance cannot stand for an
-  // inflow into a tank, which integrates it). "paper": the paper's (P6) with this project's
+  // model's own bias; noisy -> state gain 0.05, which averages the noise through the model,
+  // with the model bias (0.05) learnt from consecutive measurements (an output disturbance
+  // cannot stand for an inflow into a tank, which integrates it). "paper": the paper's (P6) with this project's
   // per-step gains and mu = 0.01, nothing filled in (the reproduction tables).
   std::string preset = "offset-free";
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
@@ -249,5 +249,8 @@ FrozenLoop analyse_frozen_loop(double kp, double ki, double kd, double mass, dou
 
 void write_trajectory_csv(const RunResult& result, const std::string& path);
 std::string metrics_json(const RunResult& result);
+// The shortest text that reads back to the same double ("nan", "inf"), as the CSV and the JSON
+// write numbers (report.cpp).
+std::string number_text(double v);
 
 }  // namespace pinnpid::scenarios

@@ -11,10 +11,7 @@
 
 namespace pinnpid::scenarios {
 
-namespace {
-
-// Shortest text that reads back to the same double; "nan" / "inf" for the CSV.
-std::string number(double v) {
+std::string number_text(double v) {
   if (std::isnan(v)) return "nan";
   if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
   char buffer[32];
@@ -25,8 +22,10 @@ std::string number(double v) {
   return buffer;
 }
 
+namespace {
+
 // JSON has no NaN or Inf: null.
-std::string json_number(double v) { return std::isfinite(v) ? number(v) : "null"; }
+std::string json_number(double v) { return std::isfinite(v) ? number_text(v) : "null"; }
 
 std::string json_string(const std::string& s) {
   std::string out = "\"";
@@ -56,14 +55,14 @@ void write_trajectory_csv(const RunResult& result, const std::string& path) {
   for (std::size_t i = 0; i < result.gain_names.size(); ++i) out << ",gain" << i;
   out << ",cost,iterations,compute_us,status\n";
   for (const TrajectoryRow& row : result.rows) {
-    out << number(row.t);
-    for (Eigen::Index i = 0; i < row.x.size(); ++i) out << ',' << number(row.x(i));
-    for (Eigen::Index i = 0; i < row.reference.size(); ++i) out << ',' << number(row.reference(i));
-    for (Eigen::Index i = 0; i < row.input.size(); ++i) out << ',' << number(row.input(i));
+    out << number_text(row.t);
+    for (Eigen::Index i = 0; i < row.x.size(); ++i) out << ',' << number_text(row.x(i));
+    for (Eigen::Index i = 0; i < row.reference.size(); ++i) out << ',' << number_text(row.reference(i));
+    for (Eigen::Index i = 0; i < row.input.size(); ++i) out << ',' << number_text(row.input(i));
     for (std::size_t i = 0; i < result.gain_names.size(); ++i) {
-      out << ',' << (static_cast<Eigen::Index>(i) < row.gains.size() ? number(row.gains(static_cast<Eigen::Index>(i))) : "nan");
+      out << ',' << (static_cast<Eigen::Index>(i) < row.gains.size() ? number_text(row.gains(static_cast<Eigen::Index>(i))) : "nan");
     }
-    out << ',' << number(row.cost) << ',' << row.iterations << ',' << number(row.compute_us) << ',' << row.status << '\n';
+    out << ',' << number_text(row.cost) << ',' << row.iterations << ',' << number_text(row.compute_us) << ',' << row.status << '\n';
   }
   if (!out) throw std::runtime_error("error writing '" + path + "'");
 }
