@@ -4,19 +4,30 @@ at a fixed iteration count): the adaptive controller runs on the clock, its base
 under test sees the clock. ctest runs this file alone (ControlBars.TimedAtTheBudgets, label
 timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main suite stays clockless.
 
-The cases (TIMED_CASES): every registered case but the manipulator's. On the MSD and the dc-motor
-a run's bars follow the iterations a step gets: runs at 20 ms on one machine agree to the printed
+The cases (TIMED_CASES): every registered case at 20 ms, all but the manipulator's at 2 ms. On
+the MSD and the dc-motor a run's bars follow the iterations a step gets: runs at 20 ms on one
+machine agree to the printed
 digits (most steps stop on the gain tolerance before the budget, after a median of 199-578
 iterations on the MSD, 209-321 on the dc-motor's regulation, 1979-2185 on its servo; stop 33),
 runs at 2 ms within 6 % (msd-servo's IAE 0.750-0.849 of the tuned PID's). The two tanks' runs at
 20 ms agree within 0.2 % (the scenarios' 300 iterations per step), at 2 ms within 4 % (IAE
 1.012-1.047 and 0.964-0.972 of the tuned PID's).
-The manipulator is left out. With the quadratic error term of stop 32 its closed loop amplified
-rounding and timing from run to run: at 2 ms 1 to 5 of 7 bars on regulation in four runs; at 20
-ms joint 2's input TV on regulation was 0.84-0.95 x its bound in six runs, 1.62 x in a
-fresh-clone CI run and 2.55 x in a table run. With the pseudo-Huber term of stop 33 its two
-table runs at each budget differ in at most one bar, which is not yet the evidence a test needs,
-so its timed runs are evidence for docs/results.md's table.
+The manipulator runs at 20 ms only. With the quadratic error term of stop 32 its closed loop
+amplified rounding and timing from run to run (at 20 ms joint 2's input TV on regulation
+0.84-0.95 x its bound in six runs, 1.62 x in a fresh-clone CI run, 2.55 x in a table run). With
+the pseudo-Huber term of stop 33 (stop 34: nine runs at 20 ms, 10 ms and 40 ms and on the other
+two builds, nine at 2 ms, 1.6 ms and 4 ms and on the build without FMA contraction, `--case
+manipulator --mpc-deterministic`):
+  - at 20 ms its runs on this machine agree within 0.01 of a bound in every bar but joint 2's
+    settling (which step enters the 2 % band); the runs for a slower machine (10 ms, no ISA
+    flags) move joint 2's input TV from [2.5, 0.5] (below). Its entries hold those runs.
+  - at 2 ms its runs met 24 to 34 of its 37 bars, with the iterations a step got: the median
+    moved from 31 to 52 between runs at 2 ms (this machine's cost per iteration moved that day:
+    10.0-16.5 us in five msd-servo runs, against 8.7-9.3 us in stop 33), and with it the joint-2
+    chatter: regulation's joint-1 late error 0.10-3.29 x its bound, joint 2's input TV from
+    [2.5, 0.5] 1.51-3.45 x. Over the five runs that got at least 42 iterations (those of
+    machines within SPEED_RANGE) the rule below would still accept 3.70 and 4.30 x there,
+    which tests nothing; the runs are evidence for docs/results.md's table.
 
 What a budget buys depends on the machine: one iteration costs SPEED_REFERENCE_US here (the 2-core
 AMD EPYC of docs/results.md's runs, the other core busy; `median_us_per_iteration` below). The
@@ -50,8 +61,12 @@ control_bars = importlib.util.module_from_spec(spec)
 sys.modules[spec.name] = control_bars   # its dataclasses look their module up
 spec.loader.exec_module(control_bars)
 
-# The manipulator's timed bars are chaotic (docstring): its runs are docs/results.md's table.
-TIMED_CASES = [c for c in control_bars.CASES if not c.scenario.startswith("manipulator")]
+# budget [us] -> the cases run there; the manipulator's bars at 2 ms follow the iterations a step
+# gets (docstring): its runs there are docs/results.md's table.
+TIMED_CASES = {
+    20000.0: control_bars.CASES,
+    2000.0: [c for c in control_bars.CASES if not c.scenario.startswith("manipulator")],
+}
 SPEED_REFERENCE_US = 8.8  # one optimiser iteration on msd-servo here (median; docstring)
 # budget [us] -> (fastest, slowest) machine, as its cost per iteration / SPEED_REFERENCE_US, that
 # the runs behind TIMED_MISSED stand for (runs at budget / factor on this machine)
@@ -59,6 +74,15 @@ SPEED_RANGE = {20000.0: (0.0, 2.0), 2000.0: (0.5, 1.25)}
 
 TIMED_MISSED = {
     20000.0: {  # runs (stop 33): two table runs and one with the MPC's 10 iterations at 20 ms, one at 10 ms
+        # The manipulator's nine runs (stop 34; docstring): joint 2's settling 0.85 x its bound in eight
+        # runs, 0.30 in the one at 40 ms; IAE 0.982-0.984.
+        "manipulator-regulation": {"settling x1 seg 0": 1.45},
+        # Joint 2's settling 1.048 (nine runs: 4.4 s against 1.2 x the MPC's 3.5 s); its input TV
+        # 0.54-0.59 at 20 and 40 ms, 1.10 and 1.97 at 10 ms, 2.00 without ISA flags.
+        "manipulator-regulation from [2.5, 0.5, 0, 0]": {"settling x1 seg 0": 1.1, "input TV u1": 3.5},
+        # Joint 2's input TV 1.57-1.65; its first settling 0.85 x (0.30 at 40 ms), its last 0 (in
+        # the band throughout) and 0.83 x without ISA flags; IAE 0.894-0.895.
+        "manipulator-servo": {"settling x1 seg 0": 1.45, "settling x1 seg 4": 1.7, "input TV u1": 1.75},
         # The second step's late error 1.0003 (three runs), 0.992 at 10 ms; IAE 0.863-0.879.
         "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.05},
         # Those runs and one on each other rounding build at 20 ms: IAE 1.012 (four runs),
@@ -102,18 +126,20 @@ def speed() -> float:
 
 
 def test_every_timed_case_is_named() -> None:
-    assert sorted(TIMED_MISSED) == sorted(SPEED_RANGE)
-    assert TIMED_CASES and {c.label for c in TIMED_CASES} >= set().union(*TIMED_MISSED.values())
+    assert sorted(TIMED_MISSED) == sorted(SPEED_RANGE) == sorted(TIMED_CASES)
+    for budget_us, cases in TIMED_CASES.items():
+        assert cases and {c.label for c in cases} >= set(TIMED_MISSED[budget_us])
 
 
-@pytest.mark.parametrize("budget_us", sorted(TIMED_MISSED, reverse=True))
-@pytest.mark.parametrize("label", [c.label for c in TIMED_CASES])
+@pytest.mark.parametrize("label, budget_us", [
+    pytest.param(c.label, budget_us, id=f"{c.label}-{budget_us:g}")
+    for budget_us in sorted(TIMED_CASES, reverse=True) for c in TIMED_CASES[budget_us]])
 def test_the_default_meets_its_bars_at_the_budget(label: str, budget_us: float, speed: float) -> None:
     fastest, slowest = SPEED_RANGE[budget_us]
     if not fastest <= speed <= slowest:
         pytest.skip(f"one iteration costs {speed:.2f} x the {SPEED_REFERENCE_US} us the {budget_us / 1000:g} ms "
                     f"bars were measured for ({fastest:g}-{slowest:g} x): another machine's budget")
-    case = next(c for c in TIMED_CASES if c.label == label)
+    case = next(c for c in TIMED_CASES[budget_us] if c.label == label)
     result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True)
     where = f"{label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
     assert not control_bars.failures(result, TIMED_MISSED[budget_us].get(label, {}), where)
