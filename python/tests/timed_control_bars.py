@@ -6,10 +6,10 @@ timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main su
 
 The cases (TIMED_CASES): every registered case at 20 ms, all but the manipulator's at 2 ms. On
 the MSD and the dc-motor a run's bars follow the iterations a step gets: runs at 20 ms on one
-machine agree to the printed
-digits (most steps stop on the gain tolerance before the budget, after a median of 199-578
-iterations on the MSD, 209-321 on the dc-motor's regulation, 1979-2185 on its servo; stop 33),
-runs at 2 ms within 6 % (msd-servo's IAE 0.750-0.849 of the tuned PID's). The two tanks' runs at
+machine agree to the printed digits (most steps stop on the gain tolerance before the budget,
+after a median of 199-578 iterations on the MSD, 209-321 on the dc-motor's regulation,
+1979-2185 on its servo; stop 33), runs at 2 ms within 6 % (msd-servo's IAE 0.750-0.849 of the
+tuned PID's). The two tanks' runs at
 20 ms agree within 0.2 % (the scenarios' 300 iterations per step), at 2 ms within 4 % (IAE
 1.012-1.047 and 0.964-0.972 of the tuned PID's).
 The manipulator runs at 20 ms only. With the quadratic error term of stop 32 its closed loop
@@ -74,8 +74,8 @@ SPEED_RANGE = {20000.0: (0.0, 2.0), 2000.0: (0.5, 1.25)}
 
 TIMED_MISSED = {
     20000.0: {  # runs (stop 33): two table runs and one with the MPC's 10 iterations at 20 ms, one at 10 ms
-        # The manipulator's nine runs (stop 34; docstring): joint 2's settling 0.85 x its bound in eight
-        # runs, 0.30 in the one at 40 ms; IAE 0.982-0.984.
+        # The manipulator's nine runs (stop 34; docstring): joint 2's settling 0.85 x its bound
+        # in eight runs, 0.30 in the one at 40 ms; IAE 0.982-0.984.
         "manipulator-regulation": {"settling x1 seg 0": 1.45},
         # Joint 2's settling 1.048 (nine runs: 4.4 s against 1.2 x the MPC's 3.5 s); its input TV
         # 0.54-0.59 at 20 and 40 ms, 1.10 and 1.97 at 10 ms, 2.00 without ISA flags.
@@ -131,15 +131,14 @@ def test_every_timed_case_is_named() -> None:
         assert cases and {c.label for c in cases} >= set(TIMED_MISSED[budget_us])
 
 
-@pytest.mark.parametrize("label, budget_us", [
-    pytest.param(c.label, budget_us, id=f"{c.label}-{budget_us:g}")
+@pytest.mark.parametrize("case, budget_us", [
+    pytest.param(c, budget_us, id=f"{c.label}-{budget_us:g}")
     for budget_us in sorted(TIMED_CASES, reverse=True) for c in TIMED_CASES[budget_us]])
-def test_the_default_meets_its_bars_at_the_budget(label: str, budget_us: float, speed: float) -> None:
+def test_the_default_meets_its_bars_at_the_budget(case: control_bars.Case, budget_us: float, speed: float) -> None:
     fastest, slowest = SPEED_RANGE[budget_us]
     if not fastest <= speed <= slowest:
         pytest.skip(f"one iteration costs {speed:.2f} x the {SPEED_REFERENCE_US} us the {budget_us / 1000:g} ms "
                     f"bars were measured for ({fastest:g}-{slowest:g} x): another machine's budget")
-    case = next(c for c in TIMED_CASES[budget_us] if c.label == label)
     result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True)
-    where = f"{label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
-    assert not control_bars.failures(result, TIMED_MISSED[budget_us].get(label, {}), where)
+    where = f"{case.label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
+    assert not control_bars.failures(result, TIMED_MISSED[budget_us].get(case.label, {}), where)
