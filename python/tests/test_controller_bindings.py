@@ -249,6 +249,23 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
         pinnpid.run_scenario("msd-servo", "fixed", gains=[1.0, 2.0])
 
 
+def test_out_of_the_domain_the_offset_free_preset_falls_back_to_the_fixed_gains() -> None:
+    base = {"deterministic": True, "max_iterations": 5, "x0": [3.0, 0.0]}  # beyond the MSD model's box
+    fixed_gains = pinnpid.run_scenario("msd-servo", "fixed")["gains"][0]
+    preset = pinnpid.run_scenario("msd-servo", "adaptive", **base)
+    assert preset["metrics"]["settings"]["fallback_gains"] == "fixed"
+    np.testing.assert_array_equal(preset["gains"][0], fixed_gains)
+    held = pinnpid.run_scenario("msd-servo", "adaptive", fallback_gains="held", **base)
+    paper = pinnpid.run_scenario("msd-servo", "adaptive", preset="paper", **base)
+    assert paper["metrics"]["settings"]["fallback_gains"] == "held"
+    for run in (held, paper):  # the initial gains, the gain box's centre, held
+        np.testing.assert_array_equal(run["gains"][0], [2.5, 2.5, 2.5])
+    with pytest.raises(ValueError, match="unknown fallback gains 'last' \\(held, fixed\\)"):
+        pinnpid.run_scenario("msd-servo", "adaptive", fallback_gains="last", **base)
+    with pytest.raises(ValueError, match="fallback_gains must be finite and lie in the gain box"):
+        pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "fallback_gains": [6, 1, 1]})
+
+
 def test_the_relative_input_rate_is_a_multiple_of_the_input_weight() -> None:
     # The two tanks' R is 1e-3: S = 3000 R is S = 3, and the offset-free preset's rate weight
     # is that where no --input-rate is given (not the absolute 30 of the paper's plants).

@@ -132,6 +132,10 @@ class AdaptivePid {
     if (!error_ && Constraint::kActive && !initial_gains_feasible()) {
       error_ = "the initial gains (initial_gains, or the centre of the gain box) must satisfy the constraint g(F) > 0";
     }
+    if (!error_ && Constraint::kActive && settings_.fallback_gains.size() != 0 &&
+        !problem_.feasible(settings_.fallback_gains.data())) {
+      error_ = "fallback_gains must satisfy the constraint g(F) > 0";
+    }
 #if PINNPID_HAS_SETUP_API
     if (error_) throw std::invalid_argument(std::string("AdaptivePid settings: ") + error_);
 #endif
@@ -244,7 +248,7 @@ class AdaptivePid {
 
     if (manual_) {
       out.termination = Termination::kManual;
-      track_manual_input();
+      track_input(manual_input_);
       hold_prediction(out);
       apply(out, manual_input_);
       return finish(out, start_ns, timed);
@@ -252,6 +256,7 @@ class AdaptivePid {
 
     if (!in_domain(measured) || !in_domain(state)) {
       out.faults |= status_bit(StepStatus::kMeasurementOutOfDomain);
+      if (!frozen_) switch_to_fallback_gains();
       apply_fallback(out);
       return finish(out, start_ns, timed);
     }
@@ -373,6 +378,13 @@ class AdaptivePid {
     if (s.initial_gains.size() == p &&
         !((s.initial_gains.array() >= s.gain_lower.array()).all() && (s.initial_gains.array() <= s.gain_upper.array()).all())) {
       return "initial_gains must lie in the gain box";
+    }
+    if (s.fallback_gains.size() != 0 && s.fallback_gains.size() != p) {
+      return "fallback_gains must be empty or have one entry per gain";
+    }
+    if (s.fallback_gains.size() == p && !((s.fallback_gains.array() >= s.gain_lower.array()).all() &&
+                                          (s.fallback_gains.array() <= s.gain_upper.array()).all())) {
+      return "fallback_gains must be finite and lie in the gain box";
     }
     if (!s.input_box.lower.allFinite() || !s.input_box.upper.allFinite() ||
         !(s.input_box.lower.array() < s.input_box.upper.array()).all()) {
@@ -852,9 +864,10 @@ class AdaptivePid {
     apply(out, output);
   }
 
-  // Bumpless transfer: the error integral of each coordinate i with Ki_i != 0 such that the
-  // PID law with the last good gains gives the manual input (kPerCoordinate only).
-  void track_manual_input() noexcept {
+  // Bumpless transfer (manual mode, the fallback gains): the error integral of each coordinate
+  // i with Ki_i != 0 such that the PID law with the last good gains gives `input`
+  // (kPerCoordinate only; clipped to the integral's bounds).
+  void track_input(const InputVector& input) noexcept {
     if (settings_.gain_structure != GainStructure::kPerCoordinate) return;
     InputVector output;
     problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
@@ -862,9 +875,21 @@ class AdaptivePid {
       const Scalar ki = last_good_gains_(input_size() + i);
       if (!(std::fabs(ki) > Scalar(0))) continue;
       Scalar& integral = problem_.initial_integral()(i);
-      integral = detail::safe_clip(integral + (manual_input_(i) - output(i)) / ki, settings_.integral_lower(i),
+      integral = detail::safe_clip(integral + (input(i) - output(i)) / ki, settings_.integral_lower(i),
                                    settings_.integral_upper(i), integral);
     }
+  }
+
+  // Out of the model's domain its gains are not trusted: with fallback_gains set, they become
+  // the held gains and the warm start of the next optimisation, and the integral is
+  // back-calculated (as set_manual's transfer) so that the switch does not bump the input.
+  // Frozen gains (freeze_gains, set_gains without adapt) are the user's, not the model's: kept.
+  void switch_to_fallback_gains() noexcept {
+    const int p = gain_count();
+    if (settings_.fallback_gains.size() != p || last_good_gains_ == settings_.fallback_gains) return;
+    last_good_gains_ = settings_.fallback_gains;
+    for (int k = 0; k < problem_.gain_vectors(); ++k) parameters_.segment(k * p, p) = last_good_gains_;
+    track_input(input_previous_);
   }
 
   // The PID law with the last good gains on the measured error, clamped (also the frozen-gain

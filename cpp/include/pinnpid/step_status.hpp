@@ -28,8 +28,8 @@ enum class StepStatus : int {
   kNonFiniteMeasurement = 1,
   // The measured state lies outside the model's training box (widened by domain_margin):
   // the model cannot be trusted there, so no optimisation runs. Applies the PID law with the
-  // last good gains on the measured error, clamped to the input box; the controller state
-  // advances as usual.
+  // last good gains (with settings.fallback_gains: those, switched to without a bump) on the
+  // measured error, clamped to the input box; the controller state advances as usual.
   kMeasurementOutOfDomain = 2,
   // The optimiser produced a non-finite cost, gradient or input (for example from a model that
   // overflows). The result is rejected: the last good gains are restored and applied as in

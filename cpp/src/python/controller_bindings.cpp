@@ -214,6 +214,7 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "gain_lower") s.gain_lower = vector_from(v, -1, key);
     else if (key == "gain_upper") s.gain_upper = vector_from(v, -1, key);
     else if (key == "initial_gains") s.initial_gains = vector_from(v, -1, key);
+    else if (key == "fallback_gains") s.fallback_gains = vector_from(v, -1, key);
     else if (key == "initial_input") s.initial_input = vector_from(v, m_, key);
     else if (key == "state_lower") s.state_domain.lower = vector_from(v, n_, key);
     else if (key == "state_upper") s.state_domain.upper = vector_from(v, n_, key);
@@ -339,6 +340,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "input_rate") options.input_rate_weight = py::cast<double>(value);
     else if (key == "relative_input_rate") options.relative_input_rate = py::cast<double>(value);
     else if (key == "gain_centre") options.gain_centre = py::cast<std::string>(value);
+    else if (key == "fallback_gains") options.fallback_gains = py::cast<std::string>(value);
     else if (key == "gain_smoothness") options.gain_smoothness = py::cast<double>(value);
     else if (key == "learning_rate") options.learning_rate = py::cast<double>(value);
     else if (key == "carry_adam_moments") options.carry_adam_moments = py::cast<bool>(value);
@@ -515,7 +517,7 @@ void bind_controller(py::module_& mod) {
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
-          "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, gain_smoothness, learning_rate, carry_adam_moments, "
+          "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, fallback_gains ('fixed' or 'held': the gains out of the model's domain), gain_smoothness, learning_rate, carry_adam_moments, "
           "derivative_filter, setpoint_weights ((b, c) on the controlled coordinates), anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), error_weight (x Q and Q_T), terminal_weight (x Q), input_weight (x R), gains, barrier, "
           "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "

@@ -133,6 +133,10 @@ class AdaptiveLoop : public LoopController {
                                             std::to_string(fixed_gains.size()) + " given)");
     }
     if (fixed || centred) s.initial_gains = fixed_gains;
+    if (options.fallback_gains != "" && options.fallback_gains != "held" && options.fallback_gains != "fixed") {
+      throw std::invalid_argument("unknown fallback gains '" + options.fallback_gains + "' (held, fixed)");
+    }
+    if (!fixed && options.fallback_gains == "fixed") s.fallback_gains = fixed_gains;
     s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
     s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
     if (options.budget_us > 0.0) s.budget_us = options.budget_us;
@@ -652,6 +656,11 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   // towards 0 (msd-servo-stable at 20 ms: first settling 3.0 s against 2.2 s, late errors 2.9e-3
   // and 7.2e-3 m against 1.3e-3 and 3.9e-3; the margin stays positive: docs/results.md).
   if (options.barrier_rho_end <= 0.0) options.barrier_rho_end = 0.1;
+  // Out of the model's domain the fixed PID instead of the model's last gains: on the
+  // manipulator, whose gain box lets Ki be negative, a held negative Ki ran away on one poor
+  // mismatch model (IAE 344 against 33.3 with the fixed gains; docs/mismatch.md). No bar case
+  // leaves the domain.
+  if (options.fallback_gains.empty()) options.fallback_gains = "fixed";
   // The bars are IAEs, and e'Q e weighs a large error far more than a small one. A pseudo-Huber
   // of width d = 0.03 h on the controlled coordinates, with Q scaled by h / (2 d), costs an error
   // beyond d as q h |e| (the IAE, weighted as the quadratic at half the box) and one within d as
@@ -777,6 +786,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                         ? std::to_string(options.input_rate_weight)
                                         : std::to_string(options.relative_input_rate) + " x R"},
                      {"gain_centre", options.gain_centre},
+                     {"fallback_gains", options.fallback_gains.empty() ? "held" : options.fallback_gains},
                      {"mu_scale", options.mu_scale},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
                      {"learning_rate", std::to_string(options.learning_rate > 0.0 ? options.learning_rate : AdamSettings{}.learning_rate)},

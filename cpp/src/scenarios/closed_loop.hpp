@@ -123,6 +123,12 @@ struct RunOptions {
   // input-rate S = relative_input_rate x R stays relative to the scenario's R, so that this
   // changes the u'R u term alone. The MPC baselines keep the scenario's R.
   double input_weight = 1.0;
+  // The adaptive controller's gains where the measurement leaves the model's domain
+  // (AdaptivePidSettings::fallback_gains): "fixed", the fixed PID's (the scenario's, or
+  // --gains), switched to bumplessly; "held", the model's last good gains (the paper's, which
+  // one poor model's negative Ki ran away with: docs/mismatch.md); empty: the preset's
+  // (offset-free: fixed; paper: held).
+  std::string fallback_gains;
   // The gains of the "fixed" controller (and the centre of --gain-centre fixed); empty: the
   // scenario's fixed_gains.
   Eigen::VectorXd gains;

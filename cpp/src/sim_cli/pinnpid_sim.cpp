@@ -6,7 +6,8 @@
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
 //               [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S | --relative-input-rate S/R] [--gain-centre zero|initial|fixed|tuned|last]
-//               [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF]
+//               [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..]
+//               [--barrier R0,R1] [--derivative-filter TF]
 //               [--setpoint-weights B,C] [--preview]
 //               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]
@@ -27,7 +28,9 @@
 // --controller tuned is the fixed PID with the scenario's grid-tuned gains
 // (tools/tune_fixed_pid.py); --gains sets the gains of `fixed` (and the centre of --gain-centre
 // fixed). --barrier R0,R1 ramps the barrier's rho from R0 to R1 (BarrierSettings; the paper's
-// 1e4 -> 1e-3 by default) where the scenario has a gain constraint.
+// 1e4 -> 1e-3 by default) where the scenario has a gain constraint. --fallback-gains fixed (the
+// offset-free preset's) switches the adaptive controller to the fixed PID's gains where the
+// measurement leaves the model's domain, held (the paper's) keeps the model's last gains.
 //
 // --preview shows the controllers the future reference over their horizon; by default they
 // see only the current reference (held over the horizon), as a PID in a plant would.
@@ -77,7 +80,7 @@ void usage(std::ostream& out) {
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -127,6 +130,7 @@ int main(int argc, char** argv) {
       else if (flag == "--input-rate") options.input_rate_weight = parse_double(flag, value());
       else if (flag == "--relative-input-rate") options.relative_input_rate = parse_double(flag, value());
       else if (flag == "--gain-centre") options.gain_centre = value();
+      else if (flag == "--fallback-gains") options.fallback_gains = value();
       else if (flag == "--gain-smoothness") options.gain_smoothness = parse_double(flag, value());
       else if (flag == "--learning-rate") options.learning_rate = parse_double(flag, value());
       else if (flag == "--carry-adam-moments") options.carry_adam_moments = true;

@@ -3,7 +3,7 @@
 // barrier, timed and deterministic, with and without the state estimator, with the PID block's
 // setpoint weights, derivative filter, angle wrap-around, back-calculation anti-windup, output rate limit, error
 // deadband, feed-forward, external gains and manual mode, including every fallback
-// path. Counted by
+// path (the out-of-domain switch to fallback_gains among them). Counted by
 // support/allocation_counter.hpp (operator new, malloc family, Eigen's own guard).
 #include "support/allocation_counter.hpp"
 
@@ -86,8 +86,8 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.derivative_setpoint_weight.setConstant(variant == 4 ? 0.0f : 1.0f);
       settings.derivative_filter_time = variant == 4 ? 0.5f : 0.0f;
       settings.angle_wraparound(0) = variant == 4;
-      // Variant 5: back-calculation anti-windup, the output rate limit, the error deadband and
-      // a one-sided box on the error integral.
+      // Variant 5: back-calculation anti-windup, the output rate limit, the error deadband,
+      // a one-sided box on the error integral
       settings.anti_windup_strategy = variant == 5 ? pinnpid::AntiWindupStrategy::kBackCalculation
                                                    : pinnpid::AntiWindupStrategy::kConditionalIntegration;
       settings.tracking_time_constant = 0.5f;
@@ -95,6 +95,12 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.error_deadband.setConstant(variant == 5 ? 0.01f : 0.0f);
       settings.integral_lower.setConstant(variant == 5 ? -0.05f : -std::numeric_limits<float>::infinity());
       settings.integral_upper.setConstant(std::numeric_limits<float>::infinity());
+      // and the out-of-domain switch to fallback gains (the gain box's centre).
+      if (variant == 5) {
+        settings.fallback_gains = (settings.gain_lower + settings.gain_upper) * typename Settings::StateVector::Scalar(0.5);
+      } else {
+        settings.fallback_gains.resize(0);
+      }
       settings.max_iterations = 10;
       settings.budget_us = 2000.0;
       using Controller = pinnpid::AdaptivePid<decltype(model.net), 20, Constraint>;

@@ -122,6 +122,53 @@ TEST(AdaptivePidFaults, MeasurementOutsideTheTrainingBoxFallsBackToHeldGains) {
   }
 }
 
+// With fallback_gains the out-of-domain step switches to them without a bump (the integral
+// back-calculated so that the PID law gives the last input), they become the warm start, and
+// the next out-of-domain step runs the PID law with them; frozen gains are kept.
+TEST(AdaptivePidFaults, MeasurementOutsideTheTrainingBoxSwitchesBumplesslyToTheFallbackGains) {
+  auto settings = manipulator_settings();
+  settings.fallback_gains.resize(6);
+  settings.fallback_gains << 1.0, 0.8, 0.5, 0.4, 0.6, 0.3;
+  Manipulator controller(manipulator_model().net, settings);
+  const Eigen::Vector4d reference = Eigen::Vector4d::Zero();
+  const Eigen::Vector2d before = controller.step(Eigen::Vector4d(-0.5, 0.4, 0.1, 0.0), reference).input;
+  const Eigen::Vector4d outside(-0.4, 0.3, 4.0, 0.0);
+  const auto& switched = controller.step(outside, reference);
+  EXPECT_EQ(switched.status, StepStatus::kMeasurementOutOfDomain);
+  EXPECT_EQ(switched.gains, settings.fallback_gains);
+  // Bumpless: only the rounding of e_int + (u - v) / Ki and Ki e_int (a few ulps of |u| <= 0.48).
+  EXPECT_LT((switched.input - before).cwiseAbs().maxCoeff(), 1e-14) << switched.input.transpose() << " against "
+                                                                     << before.transpose();
+  for (int k = 0; k < controller.horizon(); ++k) {
+    EXPECT_EQ(controller.parameters().segment(k * 6, 6), settings.fallback_gains) << "warm start of gain vector " << k;
+  }
+  // The next out-of-domain step: the PID law with the fallback gains on the measured error.
+  const Eigen::Vector4d farther(-0.3, 0.2, 4.5, 0.0);
+  const auto& next = controller.step(farther, reference);
+  EXPECT_EQ(next.status, StepStatus::kMeasurementOutOfDomain);
+  const Eigen::Vector4d e = reference - farther;
+  const Eigen::Vector4d de = (e - (reference - outside)) / settings.dt;
+  const Eigen::Vector4d ei = controller.integral_error();
+  const auto& f = settings.fallback_gains;
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_DOUBLE_EQ(next.input(i), std::clamp(f(i) * e(i) + f(2 + i) * ei(i) + f(4 + i) * de(i), -0.48, 0.48));
+  }
+  // Back in the domain the optimiser adapts again, from the fallback gains.
+  const auto& back = controller.step(Eigen::Vector4d(-0.3, 0.2, 0.5, 0.0), reference);
+  EXPECT_FALSE(back.faults & pinnpid::status_bit(StepStatus::kMeasurementOutOfDomain));
+  EXPECT_GT(back.iterations, 0);
+  EXPECT_NE(back.gains, settings.fallback_gains);
+  expect_admissible(back, settings.input_box);
+
+  // Frozen gains are the user's, not the model's: the fallback keeps them.
+  Manipulator frozen(manipulator_model().net, settings);
+  Eigen::Matrix<double, 6, 1> own;
+  own << 2.0, 2.0, 1.0, 1.0, 1.0, 1.0;
+  ASSERT_TRUE(frozen.set_gains(own, false));
+  frozen.step(Eigen::Vector4d(-0.5, 0.4, 0.1, 0.0), reference);
+  EXPECT_EQ(frozen.step(outside, reference).gains, own);
+}
+
 TEST(AdaptivePidFaults, PredictionLeavingTheTrainingBoxIsFlagged) {
   auto settings = manipulator_settings();
   // A narrow trusted domain, beta in [-0.3, 0.3] (+- 0.03): the arm starts inside it, at
@@ -219,6 +266,26 @@ TEST(AdaptivePidSettingsErrors, InconsistentSettingsAreRejectedWithAMessage) {
   msd.initial_gains << 0.0, 0.52, 0.02;
   using Constrained = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid_test::MsdBarrier>;
   EXPECT_THROW(Constrained(msd_model().net, msd), std::invalid_argument);
+  // The fallback gains: one per gain, in the gain box, and feasible.
+  const auto refused = [](const auto& make, const char* reason) {
+    try {
+      make();
+      ADD_FAILURE() << "accepted, expected: " << reason;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(reason), std::string::npos) << e.what();
+    }
+  };
+  settings = manipulator_settings();
+  settings.fallback_gains.setOnes(5);
+  refused([&] { Manipulator(manipulator_model().net, settings); }, "fallback_gains must be empty or have one entry per gain");
+  settings.fallback_gains.setConstant(6, 4.0);
+  refused([&] { Manipulator(manipulator_model().net, settings); }, "fallback_gains must be finite and lie in the gain box");
+  settings.fallback_gains.setConstant(6, std::nan(""));
+  refused([&] { Manipulator(manipulator_model().net, settings); }, "fallback_gains must be finite and lie in the gain box");
+  msd = pinnpid_test::msd_settings(msd_model());
+  msd.fallback_gains.resize(3);
+  msd.fallback_gains << 0.0, 0.52, 0.02;
+  refused([&] { Constrained(msd_model().net, msd); }, "fallback_gains must satisfy the constraint g(F) > 0");
   // A Routh-Hurwitz barrier without the plant's parameters, or on a plant of two inputs, guards
   // nothing: refused by name.
   using Unparametrised = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::SecondOrderRouthHurwitz>;
