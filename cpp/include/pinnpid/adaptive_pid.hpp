@@ -158,6 +158,7 @@ class AdaptivePid {
   void reset() noexcept {
     has_previous_ = false;
     has_reference_ = false;
+    on_fallback_gains_ = false;
     gap_ = 1;
     const int n = state_size();
     for (State* x : {&x_previous_, &measured_previous_, &r_previous_, &disturbance_, &integral_, &derivative_,
@@ -254,12 +255,17 @@ class AdaptivePid {
       return finish(out, start_ns, timed);
     }
 
-    if (!in_domain(measured) || !in_domain(state)) {
+    // With fallback gains the fallback holds until the state is back inside the training box
+    // itself (a hysteresis of domain_margin), so that a state on the widened box's edge does
+    // not switch between the model's gains and the fallback's every step.
+    const Scalar margin = on_fallback_gains_ ? Scalar(0) : settings_.domain_margin;
+    if (!in_domain(measured, margin) || !in_domain(state, margin)) {
       out.faults |= status_bit(StepStatus::kMeasurementOutOfDomain);
       if (!frozen_) switch_to_fallback_gains();
       apply_fallback(out);
       return finish(out, start_ns, timed);
     }
+    on_fallback_gains_ = false;
 
     if (frozen_) {
       out.termination = Termination::kFrozen;
@@ -677,8 +683,9 @@ class AdaptivePid {
     return state;
   }
 
-  bool in_domain(const State& x) const noexcept {
-    const State margin = settings_.domain_margin * (settings_.state_domain.upper - settings_.state_domain.lower);
+  // Inside the training box widened on each side by `widening` times its width.
+  bool in_domain(const State& x, Scalar widening) const noexcept {
+    const State margin = widening * (settings_.state_domain.upper - settings_.state_domain.lower);
     for (int i = 0; i < state_size(); ++i) {
       // An infinite box (no domain) has an infinite or NaN margin: treat as unbounded.
       const Scalar lo = settings_.state_domain.lower(i), hi = settings_.state_domain.upper(i);
@@ -855,7 +862,7 @@ class AdaptivePid {
     bool prediction_in_domain = true;
     for (int j = 0; j <= problem_.horizon(); ++j) {
       out.predicted_states.col(j) = problem_.predicted_state(j);
-      if (j > 0 && !in_domain(problem_.predicted_state(j))) prediction_in_domain = false;
+      if (j > 0 && !in_domain(problem_.predicted_state(j), settings_.domain_margin)) prediction_in_domain = false;
     }
     for (int j = 0; j < problem_.horizon(); ++j) out.predicted_inputs.col(j) = problem_.predicted_input(j);
     if (!prediction_in_domain) out.faults |= status_bit(StepStatus::kPredictionOutOfDomain);
@@ -886,7 +893,9 @@ class AdaptivePid {
   // Frozen gains (freeze_gains, set_gains without adapt) are the user's, not the model's: kept.
   void switch_to_fallback_gains() noexcept {
     const int p = gain_count();
-    if (settings_.fallback_gains.size() != p || last_good_gains_ == settings_.fallback_gains) return;
+    if (settings_.fallback_gains.size() != p) return;
+    on_fallback_gains_ = true;
+    if (last_good_gains_ == settings_.fallback_gains) return;
     last_good_gains_ = settings_.fallback_gains;
     for (int k = 0; k < problem_.gain_vectors(); ++k) parameters_.segment(k * p, p) = last_good_gains_;
     track_input(input_previous_);
@@ -974,6 +983,7 @@ class AdaptivePid {
   // Controller state.
   bool frozen_ = false;
   bool manual_ = false;
+  bool on_fallback_gains_ = false;  // the out-of-domain fallback's gains apply (hysteresis)
   InputVector manual_input_;
   bool has_previous_ = false;
   bool has_reference_ = false;

@@ -123,8 +123,9 @@ TEST(AdaptivePidFaults, MeasurementOutsideTheTrainingBoxFallsBackToHeldGains) {
 }
 
 // With fallback_gains the out-of-domain step switches to them without a bump (the integral
-// back-calculated so that the PID law gives the last input), they become the warm start, and
-// the next out-of-domain step runs the PID law with them; frozen gains are kept.
+// back-calculated so that the PID law gives the last input), they become the warm start, the
+// next out-of-domain step runs the PID law with them, and they hold until the state is back
+// inside the training box itself; frozen gains are kept.
 TEST(AdaptivePidFaults, MeasurementOutsideTheTrainingBoxSwitchesBumplesslyToTheFallbackGains) {
   auto settings = manipulator_settings();
   settings.fallback_gains.resize(6);
@@ -153,7 +154,13 @@ TEST(AdaptivePidFaults, MeasurementOutsideTheTrainingBoxSwitchesBumplesslyToTheF
   for (int i = 0; i < 2; ++i) {
     EXPECT_DOUBLE_EQ(next.input(i), std::clamp(f(i) * e(i) + f(2 + i) * ei(i) + f(4 + i) * de(i), -0.48, 0.48));
   }
-  // Back in the domain the optimiser adapts again, from the fallback gains.
+  // Hysteresis: dalpha = 2.6 rad/s lies in the widened box but not in the box [-2.5, 2.5]
+  // itself, so the fallback holds; without it the same step adapts.
+  const Eigen::Vector4d edge(-0.3, 0.2, 2.6, 0.0);
+  EXPECT_EQ(controller.step(edge, reference).status, StepStatus::kMeasurementOutOfDomain);
+  Manipulator fresh(manipulator_model().net, settings);
+  EXPECT_GT(fresh.step(edge, reference).iterations, 0);
+  // Back in the box the optimiser adapts again, from the fallback gains.
   const auto& back = controller.step(Eigen::Vector4d(-0.3, 0.2, 0.5, 0.0), reference);
   EXPECT_FALSE(back.faults & pinnpid::status_bit(StepStatus::kMeasurementOutOfDomain));
   EXPECT_GT(back.iterations, 0);
