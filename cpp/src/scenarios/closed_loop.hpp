@@ -53,7 +53,8 @@ struct RunOptions {
   // declared sensor noise: none -> state gain 1 with the model bias (0.3), which removes the
   // model's own bias; noisy -> state gain 0.05, which averages the noise through the model,
   // with the model bias (0.05) learnt from consecutive measurements (an output disturbance
-  // cannot stand for an inflow into a tank, which integrates it). "paper": the paper's (P6) with this project's
+  // cannot stand for an inflow into a tank, which integrates it); out of the model's domain
+  // the fixed PID's gains (fallback_gains). "paper": the paper's (P6) with this project's
   // per-step gains and mu = 0.01, nothing filled in (the reproduction tables).
   std::string preset = "offset-free";
   std::string model_path;               // empty: models/<plant>.pinn of the source tree
