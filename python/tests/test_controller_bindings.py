@@ -251,7 +251,9 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
 
 def test_out_of_the_domain_the_offset_free_preset_falls_back_to_the_fixed_gains() -> None:
     base = {"deterministic": True, "max_iterations": 5, "x0": [3.0, 0.0]}  # beyond the MSD model's box
-    fixed_gains = pinnpid.run_scenario("msd-servo", "fixed")["gains"][0]
+    fixed = pinnpid.run_scenario("msd-servo", "fixed")
+    assert fixed["metrics"]["settings"]["fallback_gains"] == "-"  # the adaptive controller's option
+    fixed_gains = fixed["gains"][0]
     preset = pinnpid.run_scenario("msd-servo", "adaptive", **base)
     assert preset["metrics"]["settings"]["fallback_gains"] == "fixed"
     np.testing.assert_array_equal(preset["gains"][0], fixed_gains)

@@ -26,10 +26,11 @@ enum class StepStatus : int {
   // (integral, previous error) and the gains are left unchanged, and the next finite
   // measurement integrates over the whole gap.
   kNonFiniteMeasurement = 1,
-  // The measured state lies outside the model's training box (widened by domain_margin):
-  // the model cannot be trusted there, so no optimisation runs. Applies the PID law with the
-  // last good gains (with settings.fallback_gains: those, switched to without a bump) on the
-  // measured error, clamped to the input box; the controller state advances as usual.
+  // The measured state lies outside the model's training box (widened by domain_margin; with
+  // settings.fallback_gains, once such a step has switched to them, until it is back inside
+  // the box itself): the model cannot be trusted there, so no optimisation runs. Applies the
+  // PID law with the last good gains (with fallback_gains: those, switched to without a bump)
+  // on the measured error, clamped to the input box; the controller state advances as usual.
   kMeasurementOutOfDomain = 2,
   // The optimiser produced a non-finite cost, gradient or input (for example from a model that
   // overflows). The result is rejected: the last good gains are restored and applied as in

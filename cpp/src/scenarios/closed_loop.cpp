@@ -658,7 +658,7 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   if (options.barrier_rho_end <= 0.0) options.barrier_rho_end = 0.1;
   // Out of the model's domain the fixed PID instead of the model's last gains: on the
   // manipulator, whose gain box lets Ki be negative, a held negative Ki ran away on one poor
-  // mismatch model (IAE 344 against 33.3 with the fixed gains; docs/mismatch.md). No bar case
+  // mismatch model (IAE 344 against 35.4 with the fixed gains; docs/mismatch.md). No bar case
   // leaves the domain.
   if (options.fallback_gains.empty()) options.fallback_gains = "fixed";
   // The bars are IAEs, and e'Q e weighs a large error far more than a small one. A pseudo-Huber
@@ -786,7 +786,9 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                         ? std::to_string(options.input_rate_weight)
                                         : std::to_string(options.relative_input_rate) + " x R"},
                      {"gain_centre", options.gain_centre},
-                     {"fallback_gains", options.fallback_gains.empty() ? "held" : options.fallback_gains},
+                     {"fallback_gains", options.controller != "adaptive"     ? "-"
+                                        : options.fallback_gains.empty() ? "held"
+                                                                         : options.fallback_gains},
                      {"mu_scale", options.mu_scale},
                      {"gain_smoothness", std::to_string(options.gain_smoothness)},
                      {"learning_rate", std::to_string(options.learning_rate > 0.0 ? options.learning_rate : AdamSettings{}.learning_rate)},
