@@ -305,9 +305,11 @@ struct AdaptivePidSettings {
   // Gains of the first step and after reset(). Empty: the centre of the gain box.
   GainVector initial_gains;
   // Gains of the kMeasurementOutOfDomain fallback, where the model's gains are not trusted
-  // (for example a stable fixed PID's). Empty: the last good gains are held, which can be
-  // unstable where the gain box lets a gain change sign (docs/reliability.md). Must lie in the
-  // gain box and satisfy the constraint.
+  // (for example a stable fixed PID's), switched to without a bump for kPerCoordinate (the
+  // integral back-calculated; kFullMatrix switches without) and held until the state is back
+  // inside the training box itself. Empty: the last good gains are held, which can be unstable
+  // where the gain box lets a gain change sign (docs/reliability.md). Must lie in the gain box
+  // and satisfy the constraint.
   GainVector fallback_gains;
   // Input held before the first good step and on kInvalidSettings (clamped to input_box).
   InputVector initial_input = InputVector::Zero(input_size_);
