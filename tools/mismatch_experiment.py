@@ -338,16 +338,25 @@ def closed_loop(case: Mismatch, controller: str, **options) -> dict:
 _FINGERPRINTS: dict[tuple[str, str], str] = {}
 
 
-def controller_fingerprint(case: Mismatch, preset: str) -> str:
-    """What the adaptive controller with `preset` does, as a digest of the inputs of one closed
-    loop (the committed model on the real plant, as the evaluations run). An evaluation cached
-    under another digest ran another controller (a preset, estimator or cost changed since, or a
-    build that rounds otherwise) and is recomputed; computed once per plant and preset. The online
-    table's variants of the presets (online_rows) are covered where they run the presets' code."""
-    key = (case.plant, preset)
+def controller_fingerprint(case: Mismatch, preset: str, **options) -> str:
+    """What the adaptive controller with `preset` (and `options`) does, as a digest of the inputs
+    of two closed loops of the committed model on the real plant: the scenario as the evaluations
+    run it, and the same from a start 10 % of the state box's width beyond its upper corner, so
+    that the out-of-domain fallback acts (it does not in the first on any plant), and of the
+    settings the report names. An evaluation cached under another digest ran another controller
+    (a preset, estimator, cost or fallback changed since, or a build that rounds otherwise) and
+    is recomputed; computed once per plant, preset and options. The online table's variants of
+    the presets (online_rows) are covered where they run the presets' code."""
+    key = (case.plant, preset, json.dumps(options, sort_keys=True))
     if key not in _FINGERPRINTS:
-        result = closed_loop(case, "adaptive", plant_parameters=case.real_parameters(), preset=preset)
-        _FINGERPRINTS[key] = hashlib.sha256(np.ascontiguousarray(result["input"]).tobytes()).hexdigest()[:16]
+        lo, hi = (np.asarray(bound, dtype=float) for bound in pinnpid.BUILTIN_PLANTS[case.plant]["class"]().state_box)
+        digest = hashlib.sha256()
+        for start in ({}, {"x0": list(hi + 0.1 * (hi - lo))}):
+            result = closed_loop(case, "adaptive", plant_parameters=case.real_parameters(), preset=preset, **start,
+                                 **options)
+            digest.update(np.ascontiguousarray(result["input"]).tobytes())
+        digest.update(json.dumps(result["metrics"]["settings"], sort_keys=True).encode())
+        _FINGERPRINTS[key] = digest.hexdigest()[:16]
     return _FINGERPRINTS[key]
 
 

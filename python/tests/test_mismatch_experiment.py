@@ -197,6 +197,10 @@ def test_the_controller_fingerprint_tells_the_presets_apart_and_repeats() -> Non
     mismatch._FINGERPRINTS.clear()
     assert mismatch.controller_fingerprint(case, "paper") == paper   # deterministic: a cache that holds
     assert mismatch.controller_fingerprint(case, "offset-free") != paper
+    # A change that acts only out of the model's domain shows too (stop 35's fallback did not
+    # change the scenario's own closed loop on any plant).
+    assert mismatch.controller_fingerprint(case, "offset-free", fallback_gains="held") != \
+        mismatch.controller_fingerprint(case, "offset-free")
 
 
 def test_the_weight_table_reads_a_page_back_and_ranks_the_default_and_the_sweep() -> None:
