@@ -335,7 +335,7 @@ def closed_loop(case: Mismatch, controller: str, **options) -> dict:
                                 max_iterations=CLOSED_LOOP_ITERATIONS, **options)
 
 
-_FINGERPRINTS: dict[tuple[str, str], str] = {}
+_FINGERPRINTS: dict[tuple[str, str, str], str] = {}  # (plant, preset, options as JSON)
 
 
 def controller_fingerprint(case: Mismatch, preset: str, **options) -> str:

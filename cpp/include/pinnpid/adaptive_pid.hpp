@@ -380,16 +380,16 @@ class AdaptivePid {
     if (!s.gain_lower.allFinite() || !s.gain_upper.allFinite() || !(s.gain_lower.array() <= s.gain_upper.array()).all()) {
       return "the gain box must be finite with gain_lower <= gain_upper";
     }
+    // False for NaN too.
+    const auto in_gain_box = [&s](const auto& gains) {
+      return (gains.array() >= s.gain_lower.array()).all() && (gains.array() <= s.gain_upper.array()).all();
+    };
     if (s.initial_gains.size() != 0 && s.initial_gains.size() != p) return "initial_gains must be empty or have one entry per gain";
-    if (s.initial_gains.size() == p &&
-        !((s.initial_gains.array() >= s.gain_lower.array()).all() && (s.initial_gains.array() <= s.gain_upper.array()).all())) {
-      return "initial_gains must lie in the gain box";
-    }
+    if (s.initial_gains.size() == p && !in_gain_box(s.initial_gains)) return "initial_gains must lie in the gain box";
     if (s.fallback_gains.size() != 0 && s.fallback_gains.size() != p) {
       return "fallback_gains must be empty or have one entry per gain";
     }
-    if (s.fallback_gains.size() == p && !((s.fallback_gains.array() >= s.gain_lower.array()).all() &&
-                                          (s.fallback_gains.array() <= s.gain_upper.array()).all())) {
+    if (s.fallback_gains.size() == p && !in_gain_box(s.fallback_gains)) {
       return "fallback_gains must be finite and lie in the gain box";
     }
     if (!s.input_box.lower.allFinite() || !s.input_box.upper.allFinite() ||

@@ -273,14 +273,19 @@ TEST(AdaptivePidSettingsErrors, InconsistentSettingsAreRejectedWithAMessage) {
   msd.initial_gains << 0.0, 0.52, 0.02;
   using Constrained = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid_test::MsdBarrier>;
   EXPECT_THROW(Constrained(msd_model().net, msd), std::invalid_argument);
-  // The fallback gains: one per gain, in the gain box, and feasible.
-  const auto refused = [](const auto& make, const char* reason) {
+  // The message of the refusal, or "accepted".
+  const auto refusal = [](auto make) {
     try {
       make();
-      ADD_FAILURE() << "accepted, expected: " << reason;
     } catch (const std::invalid_argument& e) {
-      EXPECT_NE(std::string(e.what()).find(reason), std::string::npos) << e.what();
+      return std::string(e.what());
     }
+    return std::string("accepted");
+  };
+  // The fallback gains: one per gain, in the gain box, and feasible.
+  const auto refused = [&refusal](const auto& make, const char* reason) {
+    const std::string message = refusal(make);
+    EXPECT_NE(message.find(reason), std::string::npos) << message;
   };
   settings = manipulator_settings();
   settings.fallback_gains.setOnes(5);
@@ -296,14 +301,6 @@ TEST(AdaptivePidSettingsErrors, InconsistentSettingsAreRejectedWithAMessage) {
   // A Routh-Hurwitz barrier without the plant's parameters, or on a plant of two inputs, guards
   // nothing: refused by name.
   using Unparametrised = pinnpid::AdaptivePid<pinnpid_test::MsdNet<double>, 20, pinnpid::SecondOrderRouthHurwitz>;
-  const auto refusal = [](auto make) {
-    try {
-      make();
-    } catch (const std::invalid_argument& e) {
-      return std::string(e.what());
-    }
-    return std::string("accepted");
-  };
   const auto msd_ok = pinnpid_test::msd_settings(msd_model());
   EXPECT_NE(refusal([&] { Unparametrised(msd_model().net, msd_ok); }).find("finite M > 0, D and K"), std::string::npos);
   EXPECT_NE(refusal([&] { Unparametrised(msd_model().net, msd_ok, {std::nan(""), 0.5, 1.0}); }).find("finite M > 0"),
