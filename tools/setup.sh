@@ -18,7 +18,7 @@ log() { printf '[setup] %s\n' "$*" >&2; }
 # Debian 12 ships SUNDIALS 6.4 / Ipopt 3.11, Debian 13 SUNDIALS 7 / Ipopt 3.14; the code builds
 # against both, so the package names are the same on either release.
 APT_PACKAGES=(
-  g++ cmake ninja-build pkg-config git clang libclang-rt-dev g++-aarch64-linux-gnu qemu-user
+  g++ cmake ninja-build pkg-config git clang libclang-rt-dev libomp-dev g++-aarch64-linux-gnu qemu-user
   gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib
   libeigen3-dev libsundials-dev coinor-libipopt-dev libgtest-dev libbenchmark-dev
   python3 python3-venv python3-dev stress-ng

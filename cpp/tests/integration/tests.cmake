@@ -64,6 +64,29 @@ function(pinnpid_nested_targets property out)
 endfunction()
 set(_pinnpid_nested_common "PINNPID_ARCH_FLAGS=,PINNPID_BUILD_PYTHON=OFF,PINNPID_BUILD_BENCH=OFF,PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}")
 if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
+  # Both trees compile with clang++ where there is one: a second compiler beside the main
+  # build's, and the faster one for these templates. Measured, each tree alone on the 2-core
+  # AMD EPYC machine: the ISA tree's entry 4.2 min with clang 14 against 4.6 with g++ 12, its
+  # compiles 338 s against 391 (the gcc no-ISA build is still tested: the wheel below is built
+  # so, and pytest runs on it). The ISA
+  # tree links the plants, whose SUNDIALS package asks for OpenMP: clang needs libomp there
+  # (Debian's libomp-dev, which tools/setup.sh installs), checked below.
+  find_program(PINNPID_NESTED_CXX NAMES clang++ DOC "C++ compiler of the nested trees (default: the main build's)")
+  set(_pinnpid_nested_cxx "")
+  set(_pinnpid_nested_openmp_cxx "")
+  if(PINNPID_NESTED_CXX)
+    set(_pinnpid_nested_cxx ",CMAKE_CXX_COMPILER=${PINNPID_NESTED_CXX}")
+    set(_probe "${PROJECT_BINARY_DIR}/nested-cxx-openmp")
+    file(WRITE "${_probe}.cpp" "#include <omp.h>\nint main() { return omp_get_max_threads() > 0 ? 0 : 1; }\n")
+    execute_process(COMMAND "${PINNPID_NESTED_CXX}" -fopenmp "${_probe}.cpp" -o "${_probe}"
+                    RESULT_VARIABLE _rc OUTPUT_QUIET ERROR_QUIET)
+    if(_rc EQUAL 0)
+      set(_pinnpid_nested_openmp_cxx "${_pinnpid_nested_cxx}")
+    else()
+      message(STATUS "pinnpid: ${PINNPID_NESTED_CXX} cannot build OpenMP programs (no libomp): "
+                     "the baseline-ISA tree uses ${CMAKE_CXX_COMPILER}")
+    endif()
+  endif()
   # - the C++ suite without ISA flags, less the core binaries (run in the sanitized tree below,
   #   also without ISA flags), the timing tests (their bounds are for the main build), the tests
   #   that build their own binaries, and the torch fixture check (Python: no ISA flags to drop).
@@ -72,13 +95,14 @@ if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
   if(PINNPID_RESOLVED_ARCH_FLAGS AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
     pinnpid_nested_targets(PINNPID_BASELINE_ISA_TARGETS _pinnpid_baseline_targets)
     pinnpid_add_nested_suite(BaselineIsa.SuitesBeyondTheCoreWithoutArchFlags baseline-isa
-      "CMAKE_BUILD_TYPE=Release,PINNPID_BUILD_BASELINES=${PINNPID_BUILD_BASELINES},${_pinnpid_nested_common}" "" "${_pinnpid_baseline_targets}"
+      "CMAKE_BUILD_TYPE=Release,PINNPID_BUILD_BASELINES=${PINNPID_BUILD_BASELINES},${_pinnpid_nested_common}${_pinnpid_nested_openmp_cxx}"
+      "" "${_pinnpid_baseline_targets}"
       "-LE,timing|ci_sanitize,-E,consumer_project|WeightFileFuzzer|ThreadSanitizer|Embedded\\.|MlpFixtures|_NOT_BUILT")
   endif()
   # - the controller (its fault-handling tests included), weight-file and MLP suites under ASan +
   #   UBSan (the binaries marked CI_SANITIZE), within CI's time. They need neither the plants
-  #   (SUNDIALS) nor Ipopt, so the tree configures without them. Compiled with clang where there
-  #   is one: the instrumented controller tests compile 2.2x faster than with g++ (measured on
+  #   (SUNDIALS) nor Ipopt, so the tree configures without them. With clang (above), the
+  #   instrumented controller tests compile 2.2x faster than with g++ (measured on
   #   fault_handling_test.cpp, 100 s against 219 s). The closed-loop fault injection is left out
   #   here (15 CPU minutes instrumented, with CVODE); tools/test.sh --sanitize runs the whole C++
   #   suite so.
@@ -93,12 +117,8 @@ if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
       ENVIRONMENT "PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}" TIMEOUT 3000)
   endif()
   pinnpid_nested_targets(PINNPID_CI_SANITIZE_TARGETS _pinnpid_sanitize_targets)
-  find_program(PINNPID_SANITIZER_CXX NAMES clang++ DOC "C++ compiler of the sanitized nested tree (default: the main build's)")
   set(_pinnpid_sanitize_configure
-    "CMAKE_BUILD_TYPE=RelWithDebInfo,PINNPID_BUILD_PLANTS=OFF,PINNPID_BUILD_BASELINES=OFF,${_pinnpid_nested_common}")
-  if(PINNPID_SANITIZER_CXX)
-    string(APPEND _pinnpid_sanitize_configure ",CMAKE_CXX_COMPILER=${PINNPID_SANITIZER_CXX}")
-  endif()
+    "CMAKE_BUILD_TYPE=RelWithDebInfo,PINNPID_BUILD_PLANTS=OFF,PINNPID_BUILD_BASELINES=OFF,${_pinnpid_nested_common}${_pinnpid_nested_cxx}")
   pinnpid_add_nested_suite(Sanitizers.CoreSuitesUnderAsanAndUbsanWithoutArchFlags sanitize-core
     "${_pinnpid_sanitize_configure}" "address,undefined" "${_pinnpid_sanitize_targets}" "-L,ci_sanitize")
 endif()
