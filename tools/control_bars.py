@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The bars the adaptive controller must meet against the PIDs it would replace (issue 15).
 
-    .venv/bin/python tools/control_bars.py [--budget-us 20000] [--check] [--json FILE]
+    .venv/bin/python tools/control_bars.py [--budget-us 20000] [--check] [--json FILE] [--seed N]
                                            [--set KEY=VALUE ...] [--deterministic N] [--mpc-deterministic]
     .venv/bin/python tools/control_bars.py --table LABEL=FILE.json ... [--detail LABEL]  # docs/results.md's table
 
@@ -92,11 +92,13 @@ class CaseResult:
         return all(b.ok for b in self.bars)
 
 
-def run(case: Case, controller: str, options: dict[str, Any]) -> dict[str, Any]:
-    """run_scenario's result (its "metrics" and per-step rows)."""
+def run(case: Case, controller: str, options: dict[str, Any], seed: int | None = None) -> dict[str, Any]:
+    """run_scenario's result (its "metrics" and per-step rows); `seed`: the sensor noise's."""
     extra = dict(options)
     if case.x0 is not None:
         extra["x0"] = list(case.x0)
+    if seed is not None:
+        extra["seed"] = seed
     return pinnpid.run_scenario(case.scenario, controller, **extra)
 
 
@@ -112,9 +114,11 @@ def floor_of(scenario: str) -> list[float]:
 
 
 def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, deterministic: int,
-               mpc_deterministic: bool | None = None) -> CaseResult:
+               mpc_deterministic: bool | None = None, seed: int | None = None) -> CaseResult:
     """The bars of `case`; `mpc_deterministic` (default: as the adaptive controller) runs the MPC
-    with MPC_ITERATIONS per step, so that a timed run's settling bounds do not move with the clock."""
+    with MPC_ITERATIONS per step, so that a timed run's settling bounds do not move with the clock.
+    `seed` (default: the scenario's) is the sensor noise's in every controller's run: the bars
+    compare the controllers on the same noise."""
     timed = {"budget_us": budget_us}
     a_options = {**adaptive, **timed}
     if deterministic:
@@ -122,11 +126,12 @@ def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, determini
     if mpc_deterministic is None:
         mpc_deterministic = bool(deterministic)
     # The MPC first: without the Ipopt baselines it raises before the other runs.
-    mpc = run(case, "nominal-mpc", dict(deterministic=True, max_iterations=MPC_ITERATIONS) if mpc_deterministic else timed)["metrics"]
-    adaptive_run = run(case, "adaptive", a_options)
+    mpc_options = dict(deterministic=True, max_iterations=MPC_ITERATIONS) if mpc_deterministic else timed
+    mpc = run(case, "nominal-mpc", mpc_options, seed)["metrics"]
+    adaptive_run = run(case, "adaptive", a_options, seed)
     a = adaptive_run["metrics"]
-    fixed = run(case, "fixed", {})["metrics"]
-    tuned = run(case, "tuned", {})["metrics"]
+    fixed = run(case, "fixed", {}, seed)["metrics"]
+    tuned = run(case, "tuned", {}, seed)["metrics"]
     result = CaseResult(case, median_iterations=statistics.median(adaptive_run["iterations"]))
     add = result.bars.append
     add(Bar("IAE <= tuned fixed PID", iae(a), iae(tuned), iae(a) <= iae(tuned)))
@@ -214,6 +219,8 @@ def main() -> int:
                         help=f"the MPC at {MPC_ITERATIONS} Ipopt iterations per step also in a timed run")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--case", action="append", help="only cases whose label contains this")
+    parser.add_argument("--seed", type=int, help="the sensor noise's seed in every controller's run "
+                        "(default: the scenario's; the noise-free scenarios do not change)")
     parser.add_argument("--check", action="store_true")
     parser.add_argument("--json")
     parser.add_argument("--quiet", action="store_true", help="only the failing bars and the summary")
@@ -236,7 +243,7 @@ def main() -> int:
     cases = [c for c in CASES if not args.case or any(s in c.label for s in args.case)]
     results = []
     for case in cases:
-        r = check_case(case, adaptive, args.budget_us, args.deterministic, args.mpc_deterministic or None)
+        r = check_case(case, adaptive, args.budget_us, args.deterministic, args.mpc_deterministic or None, args.seed)
         results.append(r)
         failed = sum(not b.ok for b in r.bars)
         print(f"{case.label}: {len(r.bars) - failed} of {len(r.bars)} bars met"
@@ -248,7 +255,8 @@ def main() -> int:
     total = sum(len(r.bars) for r in results)
     failed = sum(not b.ok for r in results for b in r.bars)
     print(f"settings {adaptive or 'defaults'}, budget {args.budget_us:g} us"
-          f"{f', deterministic {args.deterministic} iterations' if args.deterministic else ''}: "
+          f"{f', deterministic {args.deterministic} iterations' if args.deterministic else ''}"
+          f"{f', noise seed {args.seed}' if args.seed is not None else ''}: "
           f"{total - failed} of {total} bars met")
     if args.json:
         with open(args.json, "w") as f:

@@ -110,3 +110,26 @@ def test_the_table_counts_bars_per_run_and_refuses_other_cases() -> None:
         control_bars.markdown_table({"A": a, "B": b[:1]})
     with pytest.raises(ValueError, match="--detail C"):
         control_bars.markdown_table({"A": a}, detail="C")
+
+
+def test_a_seed_is_the_sensor_noise_of_every_controllers_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    seeds = []
+    original = control_bars.pinnpid.run_scenario
+
+    def run_scenario(scenario: str, controller: str, **options) -> dict:
+        seeds.append((controller, options.get("seed")))
+        return original(scenario, controller, **options)
+
+    monkeypatch.setattr(control_bars.pinnpid, "run_scenario", run_scenario)
+    case = control_bars.Case("two-tank-disturbance")
+    try:
+        control_bars.check_case(case, {}, 20000.0, 2, seed=7)
+    except ValueError as error:
+        if "needs the Ipopt baselines" not in str(error):
+            raise
+        pytest.skip(f"the bars compare with the exact-model MPC, absent here: {error}")
+    assert sorted(seeds) == [("adaptive", 7), ("fixed", 7), ("nominal-mpc", 7), ("tuned", 7)]
+    # Without --seed every run keeps the scenario's noise (seed 1), and another seed is other noise.
+    late = [original(case.scenario, "fixed", **extra)["metrics"]["coordinates"][0]["late_error"]
+            for extra in ({}, {"seed": 1}, {"seed": 7})]
+    assert late[0] == late[1] and late[0] != late[2]
