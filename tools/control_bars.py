@@ -22,7 +22,9 @@ MPC_ITERATIONS Ipopt iterations per step (for exploring settings quickly and for
 clock may decide a bar: at the 20 ms budget Ipopt stops on its time limit in most steps, on
 the manipulator in every one after 2-9 iterations, so the MPC's settling times move with the
 machine's speed and load: docs/results.md; the bars are meant at the budget). --set takes run_scenario keys
-(`--set input_rate=30 --set estimator=1,0,0.3 --set bias_from_measurements=true`).
+(`--set input_rate=30 --set estimator=1,0,0.3 --set bias_from_measurements=true`). --seed N
+runs every controller on another sensor-noise realisation (`--set seed=N` would change the
+adaptive controller's alone, and the bars would compare runs on different noise).
 """
 from __future__ import annotations
 
