@@ -65,12 +65,10 @@ endfunction()
 set(_pinnpid_nested_common "PINNPID_ARCH_FLAGS=,PINNPID_BUILD_PYTHON=OFF,PINNPID_BUILD_BENCH=OFF,PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}")
 if(PINNPID_NESTED_SUITES AND NOT PINNPID_SANITIZE)
   # Both trees compile with clang++ where there is one: a second compiler beside the main
-  # build's, and the faster one for these templates. Measured, each tree alone on the 2-core
-  # AMD EPYC machine: the ISA tree's entry 4.2 min with clang 14 against 4.6 with g++ 12, its
-  # compiles 338 s against 391 (the gcc no-ISA build is still tested: the wheel below is built
-  # so, and pytest runs on it). The ISA tree links the plants, whose SUNDIALS package asks for
-  # OpenMP: clang needs libomp there (Debian's libomp-dev, which tools/setup.sh installs),
-  # checked below.
+  # build's, and the faster one for these templates (measured: docs/reliability.md, exact and
+  # tolerant checks; gcc's no-ISA build is still tested: the wheel below is built so, and pytest
+  # runs on it). The ISA tree links the plants, whose SUNDIALS package asks for OpenMP: clang
+  # needs libomp there (Debian's libomp-dev, which tools/setup.sh installs), checked below.
   find_program(PINNPID_NESTED_CXX NAMES clang++ DOC "C++ compiler of the nested trees (default: the main build's)")
   set(_pinnpid_nested_cxx "")
   set(_pinnpid_nested_openmp_cxx "")
