@@ -4,6 +4,7 @@
     .venv/bin/python tools/control_bars.py [--budget-us 20000] [--check] [--json FILE] [--seed N]
                                            [--set KEY=VALUE ...] [--deterministic N] [--mpc-deterministic]
     .venv/bin/python tools/control_bars.py --table LABEL=FILE.json ... [--detail LABEL]  # docs/results.md's table
+    .venv/bin/python tools/control_bars.py --write-mpc-baselines FILE [--case C] [--seed N]  # MpcBaselines
 
 For every case of the scenario registrations (`registered_cases`) it runs the adaptive controller (its settings: ADAPTIVE, changed by
 --set), the paper's fixed PID (`fixed`), the grid-tuned fixed PID (`tuned`,
@@ -29,11 +30,15 @@ adaptive controller's alone, and the bars would compare runs on different noise)
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
+import os
 import statistics
 import sys
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 try:
@@ -73,6 +78,9 @@ TV_FACTOR = 1.5
 MPC_SETTLING_FACTOR = 1.2
 FLOOR_FRACTION = 1e-5  # of the state box's width, per coordinate (see the module docstring)
 MPC_ITERATIONS = 10  # Ipopt's per step in a deterministic run (see the module docstring)
+MPC_OPTIONS: dict[str, Any] = {"deterministic": True, "max_iterations": MPC_ITERATIONS}
+# ctest's ControlBars.ExactModelMpcBaselines writes the file this names for the bars' tests.
+MPC_BASELINES_ENV = "PINNPID_BARS_MPC_BASELINES"
 
 
 @dataclass
@@ -92,6 +100,62 @@ class CaseResult:
     @property
     def ok(self) -> bool:
         return all(b.ok for b in self.bars)
+
+
+def module_fingerprint() -> str:
+    """sha256 of the compiled module pinnpid._core: the build a stored MPC result stands for."""
+    from pinnpid import _core
+    return hashlib.sha256(Path(_core.__file__).read_bytes()).hexdigest()
+
+
+@dataclass
+class MpcBaselines:
+    """The exact-model MPC's metrics at MPC_OPTIONS per case and noise seed, computed once per
+    build. The run is clockless, so it is the same in any process of one build: ctest computes
+    it once (ControlBars.ExactModelMpcBaselines) for the deterministic and the timed bars, which
+    otherwise ran it 37 times, 23 of them in the timed bars' serial window, where the machine's
+    other core idles (docs/reliability.md). A file of another build or of other MPC options holds
+    nothing for this one."""
+    fingerprint: str
+    entries: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @staticmethod
+    def key(case: Case, seed: int | None) -> str:
+        return json.dumps([case.scenario, case.x0, seed, MPC_OPTIONS])
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | None) -> "MpcBaselines":
+        """The results stored at `path` for this build; none for no path, a missing file or
+        another build's file. A file that is not such a store is refused, naming it."""
+        baselines = cls(module_fingerprint())
+        if path is None or not Path(path).exists():
+            return baselines
+        try:
+            stored = json.loads(Path(path).read_text())
+            fingerprint, entries = stored["module_sha256"], stored["entries"]
+            if not isinstance(entries, dict) or not all(isinstance(m, dict) for m in entries.values()):
+                raise TypeError("entries are not metrics")
+        except (ValueError, KeyError, TypeError) as error:
+            raise ValueError(f"{path}: not a store of MPC baselines ({error})") from error
+        if fingerprint == baselines.fingerprint:
+            baselines.entries.update(entries)
+        return baselines
+
+    def save(self, path: str | os.PathLike) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps({"module_sha256": self.fingerprint, "entries": self.entries}))
+
+    def metrics(self, case: Case, seed: int | None) -> dict[str, Any]:
+        """The stored metrics of `case` on noise `seed`, or the MPC run now (and kept)."""
+        key = self.key(case, seed)
+        if key not in self.entries:
+            self.entries[key] = run(case, "nominal-mpc", MPC_OPTIONS, seed)["metrics"]
+        return self.entries[key]
+
+
+def mpc_baselines_from_environment() -> MpcBaselines:
+    """The store that MPC_BASELINES_ENV names (ctest sets it), else an empty one."""
+    return MpcBaselines.load(os.environ.get(MPC_BASELINES_ENV))
 
 
 def run(case: Case, controller: str, options: dict[str, Any], seed: int | None = None) -> dict[str, Any]:
@@ -116,11 +180,13 @@ def floor_of(scenario: str) -> list[float]:
 
 
 def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, deterministic: int,
-               mpc_deterministic: bool | None = None, seed: int | None = None) -> CaseResult:
+               mpc_deterministic: bool | None = None, seed: int | None = None,
+               mpc_baselines: MpcBaselines | None = None) -> CaseResult:
     """The bars of `case`; `mpc_deterministic` (default: as the adaptive controller) runs the MPC
-    with MPC_ITERATIONS per step, so that a timed run's settling bounds do not move with the clock.
-    `seed` (default: the scenario's) is the sensor noise's in every controller's run: the bars
-    compare the controllers on the same noise."""
+    with MPC_ITERATIONS per step, so that a timed run's settling bounds do not move with the clock;
+    that run is taken from `mpc_baselines` where it holds it (and kept there). `seed` (default: the
+    scenario's) is the sensor noise's in every controller's run: the bars compare the controllers
+    on the same noise."""
     timed = {"budget_us": budget_us}
     a_options = {**adaptive, **timed}
     if deterministic:
@@ -128,8 +194,10 @@ def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, determini
     if mpc_deterministic is None:
         mpc_deterministic = bool(deterministic)
     # The MPC first: without the Ipopt baselines it raises before the other runs.
-    mpc_options = dict(deterministic=True, max_iterations=MPC_ITERATIONS) if mpc_deterministic else timed
-    mpc = run(case, "nominal-mpc", mpc_options, seed)["metrics"]
+    if mpc_deterministic:
+        mpc = (mpc_baselines or MpcBaselines(module_fingerprint())).metrics(case, seed)
+    else:
+        mpc = run(case, "nominal-mpc", timed, seed)["metrics"]
     adaptive_run = run(case, "adaptive", a_options, seed)
     a = adaptive_run["metrics"]
     fixed = run(case, "fixed", {}, seed)["metrics"]
@@ -213,6 +281,24 @@ def parse_value(text: str) -> Any:
     return values[0] if len(values) == 1 else tuple(values)
 
 
+def write_mpc_baselines(path: str, cases: list[Case], seed: int | None) -> int:
+    """--write-mpc-baselines: a build without the Ipopt baselines stores none (its bars skip)."""
+    baselines = MpcBaselines(module_fingerprint())
+    for case in cases:
+        start = time.perf_counter()
+        try:
+            baselines.metrics(case, seed)
+        except ValueError as error:
+            if "needs the Ipopt baselines" not in str(error):
+                raise
+            print(f"no MPC baselines stored: {error}")
+            break
+        print(f"{case.label}: {time.perf_counter() - start:.1f} s", flush=True)
+    baselines.save(path)
+    print(f"{len(baselines.entries)} MPC runs stored in {path}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--budget-us", type=float, default=20000.0)
@@ -229,6 +315,9 @@ def main() -> int:
     parser.add_argument("--table", nargs="+", metavar="LABEL=FILE",
                         help="print the markdown table of earlier runs' --json files and exit")
     parser.add_argument("--detail", metavar="LABEL", help="the --table run whose IAE and TV are shown")
+    parser.add_argument("--write-mpc-baselines", metavar="FILE",
+                        help=f"run the MPC at {MPC_ITERATIONS} iterations per step on the cases (--case, --seed), "
+                        f"store its metrics in FILE for later checks of this build ({MPC_BASELINES_ENV}) and exit")
     args = parser.parse_args()
     if args.table:
         runs = {}
@@ -243,6 +332,8 @@ def main() -> int:
         key, _, value = item.partition("=")
         adaptive[key] = parse_value(value)
     cases = [c for c in CASES if not args.case or any(s in c.label for s in args.case)]
+    if args.write_mpc_baselines:
+        return write_mpc_baselines(args.write_mpc_baselines, cases, args.seed)
     results = []
     for case in cases:
         r = check_case(case, adaptive, args.budget_us, args.deterministic, args.mpc_deterministic or None, args.seed)

@@ -23,8 +23,10 @@ rounded up to the next 0.05 that leaves at least 0.01; a bar whose sum stays bel
 met."""
 from __future__ import annotations
 
+import copy
 import importlib.util
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -80,11 +82,16 @@ def test_every_registered_case_is_checked() -> None:
     assert sorted(MISSED) == sorted(c.label for c in control_bars.CASES)
 
 
+@pytest.fixture(scope="module")
+def mpc_baselines() -> control_bars.MpcBaselines:
+    return control_bars.mpc_baselines_from_environment()
+
+
 @pytest.mark.parametrize("label", sorted(MISSED))
-def test_the_default_preset_meets_its_bars(label: str) -> None:
+def test_the_default_preset_meets_its_bars(label: str, mpc_baselines: control_bars.MpcBaselines) -> None:
     case = next(c for c in control_bars.CASES if c.label == label)
-    try:
-        result = control_bars.check_case(case, {}, 20000.0, ITERATIONS)  # no settings: the defaults
+    try:  # no settings: the defaults
+        result = control_bars.check_case(case, {}, 20000.0, ITERATIONS, mpc_baselines=mpc_baselines)
     except ValueError as error:
         if "needs the Ipopt baselines" not in str(error):
             raise
@@ -133,3 +140,53 @@ def test_a_seed_is_the_sensor_noise_of_every_controllers_run(monkeypatch: pytest
     late = [original(case.scenario, "fixed", **extra)["metrics"]["coordinates"][0]["late_error"]
             for extra in ({}, {"seed": 1}, {"seed": 7})]
     assert late[0] == late[1] and late[0] != late[2]
+
+
+def test_a_stored_mpc_run_is_this_builds_and_stands_in_for_the_run(monkeypatch: pytest.MonkeyPatch,
+                                                                   tmp_path: Path) -> None:
+    case = control_bars.Case("msd-servo")
+    # A real result's metrics (the fixed PID's, 0.1 s) with half its settling times stand in for
+    # the MPC's, so that the settling bar's bound shows where the MPC's came from.
+    stand_in = copy.deepcopy(control_bars.run(case, "fixed", {})["metrics"])
+    fixed_settling = stand_in["coordinates"][0]["settling_time_s"][0]
+    stand_in["coordinates"][0]["settling_time_s"][0] = 0.5 * fixed_settling
+    stored = control_bars.MpcBaselines(control_bars.module_fingerprint())
+    stored.entries[stored.key(case, None)] = stand_in
+    path = tmp_path / "baselines" / "mpc.json"
+    stored.save(path)
+    loaded = control_bars.MpcBaselines.load(path)
+    assert loaded.entries == stored.entries   # the JSON round trip keeps every value, None too
+
+    calls = []
+    original = control_bars.pinnpid.run_scenario
+
+    def run_scenario(scenario: str, controller: str, **options) -> dict:
+        calls.append(controller)
+        return original(scenario, controller, **options)
+
+    monkeypatch.setattr(control_bars.pinnpid, "run_scenario", run_scenario)
+    result = control_bars.check_case(case, {}, 20000.0, 2, mpc_baselines=loaded)
+    assert sorted(calls) == ["adaptive", "fixed", "tuned"]   # the MPC's came from the store
+    settling = next(b for b in result.bars if b.what.startswith("settling x0 seg 0"))
+    assert settling.bound == pytest.approx(control_bars.MPC_SETTLING_FACTOR * 0.5 * fixed_settling)
+    # Another noise seed is another run; another build's store holds nothing for this one.
+    assert loaded.key(case, 7) not in loaded.entries
+    path.write_text(path.read_text().replace(loaded.fingerprint, "0" * 64))
+    assert control_bars.MpcBaselines.load(path).entries == {}
+    assert control_bars.MpcBaselines.load(tmp_path / "absent.json").entries == {}
+    assert control_bars.MpcBaselines.load(None).entries == {}
+    path.write_text('{"module_sha256": "x"}')
+    with pytest.raises(ValueError, match="mpc.json: not a store of MPC baselines"):
+        control_bars.MpcBaselines.load(path)
+
+
+def test_a_build_without_the_ipopt_baselines_stores_no_mpc_run(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture) -> None:
+    def run_scenario(scenario: str, controller: str, **options) -> dict:
+        raise ValueError(f"controller '{controller}' needs the Ipopt baselines (configure with ...)")
+
+    monkeypatch.setattr(control_bars.pinnpid, "run_scenario", run_scenario)
+    path = tmp_path / "mpc.json"
+    assert control_bars.write_mpc_baselines(str(path), control_bars.CASES, None) == 0
+    assert control_bars.MpcBaselines.load(path).entries == {}
+    assert "no MPC baselines stored" in capsys.readouterr().out

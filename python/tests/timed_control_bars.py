@@ -1,7 +1,7 @@
 """Issue 15's bars at the time budgets themselves, 20 ms and 2 ms (test_control_bars.py holds them
 at a fixed iteration count): the adaptive controller runs on the clock, its baselines as there
-(the MPC at control_bars.MPC_ITERATIONS Ipopt iterations per step), so that only the controller
-under test sees the clock. ctest runs this file alone (ControlBars.TimedAtTheBudgets, label
+(the MPC at control_bars.MPC_ITERATIONS Ipopt iterations per step, from ctest's store of those
+runs), so that only the controller under test sees the clock. ctest runs this file alone (ControlBars.TimedAtTheBudgets, label
 timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main suite stays clockless.
 
 The cases (TIMED_CASES): every registered case at 20 ms, all but the manipulator's at 2 ms. On
@@ -125,6 +125,13 @@ def speed() -> float:
     return min(median_us_per_iteration(r) for r in runs) / SPEED_REFERENCE_US
 
 
+@pytest.fixture(scope="module")
+def mpc_baselines() -> control_bars.MpcBaselines:
+    """The clockless MPC runs, from ctest's store (ControlBars.ExactModelMpcBaselines, run beside
+    other tests) or else run here once per case for both budgets."""
+    return control_bars.mpc_baselines_from_environment()
+
+
 def test_every_timed_case_is_named() -> None:
     assert sorted(TIMED_MISSED) == sorted(SPEED_RANGE) == sorted(TIMED_CASES)
     for budget_us, cases in TIMED_CASES.items():
@@ -134,11 +141,12 @@ def test_every_timed_case_is_named() -> None:
 @pytest.mark.parametrize("case, budget_us", [
     pytest.param(c, budget_us, id=f"{c.label}-{budget_us:g}")
     for budget_us in sorted(TIMED_CASES, reverse=True) for c in TIMED_CASES[budget_us]])
-def test_the_default_meets_its_bars_at_the_budget(case: control_bars.Case, budget_us: float, speed: float) -> None:
+def test_the_default_meets_its_bars_at_the_budget(case: control_bars.Case, budget_us: float, speed: float,
+                                                  mpc_baselines: control_bars.MpcBaselines) -> None:
     fastest, slowest = SPEED_RANGE[budget_us]
     if not fastest <= speed <= slowest:
         pytest.skip(f"one iteration costs {speed:.2f} x the {SPEED_REFERENCE_US} us the {budget_us / 1000:g} ms "
                     f"bars were measured for ({fastest:g}-{slowest:g} x): another machine's budget")
-    result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True)
+    result = control_bars.check_case(case, {}, budget_us, 0, mpc_deterministic=True, mpc_baselines=mpc_baselines)
     where = f"{case.label} at {budget_us / 1000:g} ms ({result.median_iterations:g} iterations per step, median)"
     assert not control_bars.failures(result, TIMED_MISSED[budget_us].get(case.label, {}), where)

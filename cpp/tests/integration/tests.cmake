@@ -12,24 +12,39 @@ if(PINNPID_BUILD_PLANTS)
 endif()
 
 if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
+  # The exact-model MPC's clockless runs that both bar checks below compare with, once for this
+  # build (tools/control_bars.py, MpcBaselines): beside other tests, not in the timed check's
+  # serial window.
+  set(_pinnpid_mpc_baselines "${PROJECT_BINARY_DIR}/control-bars/mpc-baselines.json")
+  add_test(NAME ControlBars.ExactModelMpcBaselines
+    COMMAND ${Python_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/control_bars.py --write-mpc-baselines ${_pinnpid_mpc_baselines})
+  set_tests_properties(ControlBars.ExactModelMpcBaselines PROPERTIES
+    ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;OMP_NUM_THREADS=1"
+    FIXTURES_SETUP control_bars_mpc TIMEOUT 1200)
+  set(_pinnpid_python_env "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};OMP_NUM_THREADS=1;PINNPID_BARS_MPC_BASELINES=${_pinnpid_mpc_baselines}")
   # pytest runs with the module from this build dir first on its path, whatever .pth says.
   add_test(NAME pytest
     COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests)
   set_tests_properties(pytest PROPERTIES
-    ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR};OMP_NUM_THREADS=1"
-    TIMEOUT 1200)
+    ENVIRONMENT "${_pinnpid_python_env};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}"
+    FIXTURES_REQUIRED control_bars_mpc TIMEOUT 1200)
   # Issue 15's bars at the time budgets (python/tests/timed_control_bars.py): the wall clock
   # decides the controller's iterations, so nothing else may run beside it.
   add_test(NAME ControlBars.TimedAtTheBudgets
     COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests/timed_control_bars.py)
   set_tests_properties(ControlBars.TimedAtTheBudgets PROPERTIES
-    ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};OMP_NUM_THREADS=1"
-    TIMEOUT 1200 LABELS timing RUN_SERIAL TRUE)
+    ENVIRONMENT "${_pinnpid_python_env}"
+    FIXTURES_REQUIRED control_bars_mpc TIMEOUT 1200 LABELS timing RUN_SERIAL TRUE)
   # The torch-dependent checks (the fixture check and pytest) under every kernel choice torch
-  # offers on x86-64: none may depend on the kernels of the CPU it runs on.
+  # makes on an x86-64 CPU: none may depend on the kernels of the CPU it runs on. ATen takes its
+  # default (non-vectorised) path only on a CPU without AVX2 and FMA, where MKL has no AVX2 or
+  # AVX-512 branch either: those two pairs no CPU makes.
   if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
     foreach(_aten default avx2 avx512)
       foreach(_mkl COMPATIBLE AVX2 AVX512)
+        if(_aten STREQUAL "default" AND NOT _mkl STREQUAL "COMPATIBLE")
+          continue()
+        endif()
         add_test(NAME TorchKernels.${_aten}_${_mkl}
           COMMAND ${Python_EXECUTABLE} ${PROJECT_SOURCE_DIR}/python/tests/run_under_kernel_choice.py ${_aten} ${_mkl})
         set_tests_properties(TorchKernels.${_aten}_${_mkl} PROPERTIES
