@@ -195,7 +195,8 @@ def check_case(case: Case, adaptive: dict[str, Any], budget_us: float, determini
         mpc_deterministic = bool(deterministic)
     # The MPC first: without the Ipopt baselines it raises before the other runs.
     if mpc_deterministic:
-        mpc = (mpc_baselines or MpcBaselines(module_fingerprint())).metrics(case, seed)
+        store = mpc_baselines if mpc_baselines is not None else MpcBaselines(module_fingerprint())
+        mpc = store.metrics(case, seed)
     else:
         mpc = run(case, "nominal-mpc", timed, seed)["metrics"]
     adaptive_run = run(case, "adaptive", a_options, seed)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -178,6 +179,17 @@ def test_a_stored_mpc_run_is_this_builds_and_stands_in_for_the_run(monkeypatch: 
     path.write_text('{"module_sha256": "x"}')
     with pytest.raises(ValueError, match="mpc.json: not a store of MPC baselines"):
         control_bars.MpcBaselines.load(path)
+
+
+def test_the_stored_mpc_run_is_the_run_of_this_process(mpc_baselines: control_bars.MpcBaselines) -> None:
+    case = control_bars.Case("dc-motor-regulation")  # the shortest MPC run of the cases
+    stored = mpc_baselines.entries.get(mpc_baselines.key(case, None))
+    if stored is None:
+        pytest.skip(f"no stored MPC run ({control_bars.MPC_BASELINES_ENV} names none: ctest's "
+                    "ControlBars.ExactModelMpcBaselines makes the store)")
+    live = json.loads(json.dumps(control_bars.MpcBaselines(mpc_baselines.fingerprint).metrics(case, None)))
+    timing = ("compute_us", "compute_cpu_us", "wall_s")  # the clock's, which no bar reads
+    assert {k: v for k, v in live.items() if k not in timing} == {k: v for k, v in stored.items() if k not in timing}
 
 
 def test_a_build_without_the_ipopt_baselines_stores_no_mpc_run(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
