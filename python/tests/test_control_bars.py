@@ -146,7 +146,7 @@ def test_a_seed_is_the_sensor_noise_of_every_controllers_run(monkeypatch: pytest
 def test_a_stored_mpc_run_is_this_builds_and_stands_in_for_the_run(monkeypatch: pytest.MonkeyPatch,
                                                                    tmp_path: Path) -> None:
     case = control_bars.Case("msd-servo")
-    # A real result's metrics (the fixed PID's, 0.1 s) with half its settling times stand in for
+    # A real result's metrics (the fixed PID's, a short run) with half its settling times stand in for
     # the MPC's, so that the settling bar's bound shows where the MPC's came from.
     stand_in = copy.deepcopy(control_bars.run(case, "fixed", {})["metrics"])
     fixed_settling = stand_in["coordinates"][0]["settling_time_s"][0]

@@ -1,8 +1,9 @@
 """Issue 15's bars at the time budgets themselves, 20 ms and 2 ms (test_control_bars.py holds them
 at a fixed iteration count): the adaptive controller runs on the clock, its baselines as there
 (the MPC at control_bars.MPC_ITERATIONS Ipopt iterations per step, from ctest's store of those
-runs), so that only the controller under test sees the clock. ctest runs this file alone (ControlBars.TimedAtTheBudgets, label
-timing, RUN_SERIAL); pytest's own collection skips it (its name), so the main suite stays clockless.
+runs), so that only the controller under test sees the clock. ctest runs this file alone
+(ControlBars.TimedAtTheBudgets, label timing, RUN_SERIAL); pytest's own collection skips it (its
+name), so the main suite stays clockless.
 
 The cases (TIMED_CASES): every registered case at 20 ms, all but the manipulator's at 2 ms. On
 the MSD and the dc-motor a run's bars follow the iterations a step gets: runs at 20 ms on one
