@@ -29,9 +29,10 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
     ENVIRONMENT "${_pinnpid_python_env};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}"
     FIXTURES_REQUIRED control_bars_mpc TIMEOUT 1200)
   # Issue 15's bars at the time budgets (python/tests/timed_control_bars.py): the wall clock
-  # decides the controller's iterations, so nothing else may run beside it.
+  # decides the controller's iterations, so nothing else may run beside it. -rs: a budget's
+  # check that skips names the machine's measured speed in the log.
   add_test(NAME ControlBars.TimedAtTheBudgets
-    COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests/timed_control_bars.py)
+    COMMAND ${Python_EXECUTABLE} -m pytest -q -rs -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests/timed_control_bars.py)
   set_tests_properties(ControlBars.TimedAtTheBudgets PROPERTIES
     ENVIRONMENT "${_pinnpid_python_env}"
     FIXTURES_REQUIRED control_bars_mpc TIMEOUT 1200 LABELS timing RUN_SERIAL TRUE)
