@@ -7,8 +7,9 @@ where it lands.
    its `train` extra, from no index: the dependencies (numpy, torch, scipy, tqdm) and pip itself
    are the project venv's, put on the new environment's path by a .pth file, so pip must find
    every requirement of the wheel's metadata satisfied and downloads nothing;
-3. runs wheel_smoke.py and then the pytest suite with that environment's interpreter, from
-   outside the tree and with no PYTHONPATH, so `import pinnpid` is the installed package.
+3. runs wheel_smoke.py and then the pytest suite (less the docs' C++ snippets, which use nothing
+   of the wheel) with that environment's interpreter, from outside the tree and with no
+   PYTHONPATH, so `import pinnpid` is the installed package.
 
     python wheel_test.py --source DIR --work DIR [--jobs N]
 """
@@ -61,8 +62,10 @@ def main() -> int:
              f"{wheels[0]}[train]"], env=env, cwd=tmp)
         test_env = dict(env, PINNPID_SOURCE_DIR=str(args.source), OMP_NUM_THREADS="1")
         run([str(python), str(Path(__file__).with_name("wheel_smoke.py"))], env=test_env, cwd=tmp)
-        run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", str(args.source / "python" / "tests")],
-            env=test_env, cwd=tmp)
+        # Less the docs' C++ snippets: they compile against the source tree's headers with the
+        # build's flags (test_docs._build_flags), nothing of the wheel, as the plain pytest does.
+        run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "not test_cpp_snippet_compiles",
+             str(args.source / "python" / "tests")], env=test_env, cwd=tmp)
     return 0
 
 
