@@ -15,18 +15,19 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
   # The exact-model MPC's clockless runs that both bar checks below compare with, once for this
   # build (tools/control_bars.py, MpcBaselines): beside other tests, not in the timed check's
   # serial window.
+  # Every Python entry's environment: the module from this build dir first on the path,
+  # whatever .pth says; one OpenMP thread.
+  set(_pinnpid_python_env "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};OMP_NUM_THREADS=1")
   set(_pinnpid_mpc_baselines "${PROJECT_BINARY_DIR}/control-bars/mpc-baselines.json")
+  set(_pinnpid_bars_env "${_pinnpid_python_env};PINNPID_BARS_MPC_BASELINES=${_pinnpid_mpc_baselines}")
   add_test(NAME ControlBars.ExactModelMpcBaselines
     COMMAND ${Python_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/control_bars.py --write-mpc-baselines ${_pinnpid_mpc_baselines})
   set_tests_properties(ControlBars.ExactModelMpcBaselines PROPERTIES
-    ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;OMP_NUM_THREADS=1"
-    FIXTURES_SETUP control_bars_mpc TIMEOUT 1200)
-  set(_pinnpid_python_env "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};OMP_NUM_THREADS=1;PINNPID_BARS_MPC_BASELINES=${_pinnpid_mpc_baselines}")
-  # pytest runs with the module from this build dir first on its path, whatever .pth says.
+    ENVIRONMENT "${_pinnpid_python_env}" FIXTURES_SETUP control_bars_mpc TIMEOUT 1200)
   add_test(NAME pytest
     COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests)
   set_tests_properties(pytest PROPERTIES
-    ENVIRONMENT "${_pinnpid_python_env};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}"
+    ENVIRONMENT "${_pinnpid_bars_env};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}"
     FIXTURES_REQUIRED control_bars_mpc TIMEOUT 1200)
   # Issue 15's bars at the time budgets (python/tests/timed_control_bars.py): the wall clock
   # decides the controller's iterations, so nothing else may run beside it. -rs: a budget's
@@ -34,7 +35,7 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
   add_test(NAME ControlBars.TimedAtTheBudgets
     COMMAND ${Python_EXECUTABLE} -m pytest -q -rs -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests/timed_control_bars.py)
   set_tests_properties(ControlBars.TimedAtTheBudgets PROPERTIES
-    ENVIRONMENT "${_pinnpid_python_env}"
+    ENVIRONMENT "${_pinnpid_bars_env}"
     FIXTURES_REQUIRED control_bars_mpc TIMEOUT 1200 LABELS timing RUN_SERIAL TRUE)
   # The torch-dependent checks (the fixture check and pytest) under every kernel choice torch
   # makes on an x86-64 CPU: none may depend on the kernels of the CPU it runs on. ATen takes its
@@ -49,7 +50,7 @@ if(PINNPID_BUILD_PYTHON AND PINNPID_BUILD_PLANTS)
         add_test(NAME TorchKernels.${_aten}_${_mkl}
           COMMAND ${Python_EXECUTABLE} ${PROJECT_SOURCE_DIR}/python/tests/run_under_kernel_choice.py ${_aten} ${_mkl})
         set_tests_properties(TorchKernels.${_aten}_${_mkl} PROPERTIES
-          ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PINNPID_SOURCE_DIR=${PROJECT_SOURCE_DIR};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR};OMP_NUM_THREADS=1"
+          ENVIRONMENT "${_pinnpid_python_env};PINNPID_SHARED_DIR=${PINNPID_SHARED_DIR}"
           SKIP_RETURN_CODE 77 TIMEOUT 1200 LABELS torch_kernels)
       endforeach()
     endforeach()
