@@ -175,6 +175,32 @@ def test_the_state_estimator_is_configurable_and_reports_its_disturbance() -> No
         == "0.050000,0.000000,0.050000,0.500000,measurements"
 
 
+def test_the_estimator_distrusts_a_model_the_measurements_contradict() -> None:
+    msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 3,
+           "estimator": True, "estimator_state_gain": [0.05, 0.05]}
+    # Averaged over one step: the first flagged step is distrusted, and its estimate is the
+    # measurement, where the filter of state gain 0.05 keeps it near the model's prediction.
+    distrusting = pinnpid.AdaptivePid(MSD, {**msd, "estimator_model_distrust_share": 0.5,
+                                            "estimator_model_distrust_steps": 1})
+    trusting = pinnpid.AdaptivePid(MSD, msd)
+    for ctl in (distrusting, trusting):
+        first = ctl.step(np.array([0.1, 0.0]), np.array([0.3, 0.0]))
+        assert not first["model_distrusted"]
+    far = distrusting.step(np.array([0.9, 0.0]), np.array([0.3, 0.0]))
+    filtered = trusting.step(np.array([0.9, 0.0]), np.array([0.3, 0.0]))
+    assert far["status"] == filtered["status"] == "inconsistent_measurement"
+    assert far["model_distrusted"] and not filtered["model_distrusted"]
+    assert far["predicted_states"][0][0] == pytest.approx(0.9, abs=1e-15)
+    assert filtered["predicted_states"][0][0] < 0.2
+    with pytest.raises(ValueError, match="model_distrust_share must lie in"):
+        pinnpid.AdaptivePid(MSD, {**msd, "estimator_model_distrust_share": 1.0})
+    run = pinnpid.run_scenario("msd-servo", controller="adaptive", deterministic=True, max_iterations=5,
+                               model_distrust=0.5)
+    assert run["metrics"]["settings"]["estimator"].endswith(",measurements,distrust 0.500000")
+    with pytest.raises(ValueError, match="model_distrust must lie in"):
+        pinnpid.run_scenario("msd-servo", controller="adaptive", model_distrust=1.0)
+
+
 def test_the_model_bias_is_learnt_from_the_innovation() -> None:
     msd = {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True, "max_iterations": 3}
     ctl = pinnpid.AdaptivePid(MSD, {**msd, "estimator": True, "estimator_model_bias_gain": [0.5, 0.0]})

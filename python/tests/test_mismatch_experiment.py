@@ -227,3 +227,21 @@ def test_the_weight_table_reads_a_page_back_and_ranks_the_default_and_the_sweep(
     # The sweep picked lam 0.01 at 200 (1.5 / 1.5 x) and data only at 2000 (0.5 / 0.4, 2.0 / 2.0).
     assert "- the sweep's pick: 2 cells; one interval 1.369 and 1.50, self-loop 1.225 and 1.50" in table
     assert "the best geometric means on the one interval: 0.1, 0.01 (mean 1.0000, worst 1.000)" in table
+
+
+def test_the_distrust_comparison_runs_every_cached_model_without_and_with_the_share(tmp_path, capsys) -> None:
+    spec = importlib.util.spec_from_file_location("mismatch_distrust", SOURCE_DIR / "tools" / "mismatch_distrust.py")
+    distrust = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(distrust)
+    assert distrust.main(["--out", str(tmp_path), "--plants", "msd"]) == 1  # nothing cached yet
+    with pytest.raises(SystemExit):
+        distrust.main(["--out", str(tmp_path), "--plants", "msd", "--share", "1.0"])
+    models = tmp_path / "msd" / "some-run" / "models"
+    models.mkdir(parents=True)
+    (models / "committed.pinn").write_bytes(open(pinnpid.BUILTIN_PLANTS["msd"]["model"], "rb").read())
+    assert distrust.main(["--out", str(tmp_path), "--plants", "msd", "--share", "0.5"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| committed |"))
+    iae, tv, iae_distrust, tv_distrust, ratio = (float(cell) for cell in row.strip("|").split("|")[1:])
+    assert iae > 0 and tv > 0 and iae_distrust > 0 and tv_distrust > 0
+    # Printed to 3 significant digits (0.5 % each) and the ratio to 2 decimals.
+    assert ratio == pytest.approx(iae_distrust / iae, rel=0.011, abs=0.006)

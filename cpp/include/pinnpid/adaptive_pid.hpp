@@ -105,6 +105,9 @@ class AdaptivePid {
     State disturbance = State::Zero(state_size_);
     // The estimator's model bias w after this step (zero without it).
     State model_bias = State::Zero(state_size_);
+    // The estimator distrusts the model: the estimate is the measurement
+    // (StateEstimatorSettings::model_distrust_share).
+    bool model_distrusted = false;
 
     bool has(StepStatus s) const noexcept { return (faults & status_bit(s)) != 0; }
   };
@@ -159,6 +162,8 @@ class AdaptivePid {
     has_previous_ = false;
     has_reference_ = false;
     on_fallback_gains_ = false;
+    model_distrusted_ = false;
+    flagged_share_ = Scalar(0);
     gap_ = 1;
     const int n = state_size();
     for (State* x : {&x_previous_, &measured_previous_, &r_previous_, &disturbance_, &integral_, &derivative_,
@@ -245,6 +250,7 @@ class AdaptivePid {
     const State state = estimate(measured, predicted, flagged);
     out.disturbance = disturbance_;
     out.model_bias = problem_.model_bias();
+    out.model_distrusted = model_distrusted_;
     prepare_initial_conditions(state);
 
     if (manual_) {
@@ -468,6 +474,10 @@ class AdaptivePid {
     if (!(s.estimator.model_bias_jump > Scalar(0) && std::isfinite(static_cast<double>(s.estimator.model_bias_jump)))) {
       return "the estimator's model_bias_jump must be positive and finite";
     }
+    if (!(s.estimator.model_distrust_share >= Scalar(0) && s.estimator.model_distrust_share < Scalar(1)) ||
+        s.estimator.model_distrust_steps < 1) {
+      return "the estimator's model_distrust_share must lie in [0, 1) and model_distrust_steps be >= 1";
+    }
     if (Constraint::kActive) {
       if (!(s.barrier.rho_start > 0.0 && s.barrier.rho_end > 0.0) || s.barrier.iterations < 0) {
         return "the barrier needs rho_start, rho_end > 0 and iterations >= 0";
@@ -639,7 +649,20 @@ class AdaptivePid {
     State state;
     if (predicted) {
       const State innovation = measured - prediction_ - disturbance_;
-      state = prediction_ + e.state_gain.cwiseProduct(innovation);
+      if (e.model_distrust_share > Scalar(0)) {
+        flagged_share_ += (Scalar(flagged.any() ? 1 : 0) - flagged_share_) / Scalar(e.model_distrust_steps);
+        if (flagged_share_ > e.model_distrust_share) {
+          model_distrusted_ = true;
+        } else if (flagged_share_ < Scalar(0.5) * e.model_distrust_share) {
+          model_distrusted_ = false;
+        }
+      }
+      if (model_distrusted_) {
+        // State gain 1, the same expression: with state_gain 1 already, bit for bit the same.
+        state = prediction_ + innovation;
+      } else {
+        state = prediction_ + e.state_gain.cwiseProduct(innovation);
+      }
       // The one-interval model error the bias learns: w + innovation (the innovation is taken
       // against a prediction that includes w), or from the last measurement.
       State sample = problem_.model_bias() + innovation;
@@ -984,6 +1007,8 @@ class AdaptivePid {
   bool frozen_ = false;
   bool manual_ = false;
   bool on_fallback_gains_ = false;  // the out-of-domain fallback's gains apply (hysteresis)
+  bool model_distrusted_ = false;   // the estimator acts on the measurement (model_distrust_share)
+  Scalar flagged_share_ = Scalar(0);  // average of the monitor's flagged steps (model_distrust_steps)
   InputVector manual_input_;
   bool has_previous_ = false;
   bool has_reference_ = false;

@@ -176,6 +176,17 @@ struct BarrierSettings {
 // which the monitor flags, moves w by at most gain x limit per step instead of taking w with
 // it; a persistent change is still learnt, at that rate at most. No clip where innovation_limit
 // is 0 or the box is infinite.
+//
+// model_distrust_share > 0 (0: off) lets the estimator stop trusting a poor model: an average
+// of the steps the measurement monitor flags (kInconsistentMeasurement), over about
+// model_distrust_steps steps (an exponential average: no history kept), and while it exceeds
+// model_distrust_share the estimate is the measurement, x_hat = y - d (state gain 1), until it
+// falls below half the share (with state_gain 1 already, the setting changes nothing). The
+// model bias and d learn as before; the rollout still uses the model. With state_gain < 1 the
+// estimate follows the model's prediction between measurements, which a model that disagrees
+// with most of them takes away from the plant (the dc-motor's poor mismatch models:
+// docs/mismatch.md). The monitor checks the prediction from the previous estimate, so while
+// distrusted it checks the model from the measurement.
 template <typename Scalar, int N, int MaxN = N>
 struct StateEstimatorSettings {
   using StateVector = Eigen::Matrix<Scalar, N, 1, Eigen::ColMajor, MaxN, 1>;
@@ -195,6 +206,8 @@ struct StateEstimatorSettings {
   Scalar model_bias_jump = Scalar(4);
   bool model_bias_jump_needs_flag = false;
   bool model_bias_clipped = false;
+  Scalar model_distrust_share = Scalar(0);  // in [0, 1); 0: off
+  int model_distrust_steps = 20;            // >= 1
 };
 
 // N states and M inputs; N = M = Eigen::Dynamic with capacities MaxN, MaxM for a runtime-sized

@@ -107,6 +107,7 @@ class ControllerImpl final : public ControllerHandle {
     out["predicted_inputs"] = Eigen::MatrixXd(r.predicted_inputs.leftCols(h).transpose());
     out["disturbance"] = Vector(r.disturbance);
     out["model_bias"] = Vector(r.model_bias);
+    out["model_distrusted"] = r.model_distrusted;
     out["horizon"] = h;
     out["cost"] = static_cast<double>(r.cost);
     out["iterations"] = r.iterations;
@@ -254,6 +255,8 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_model_bias_jump") s.estimator.model_bias_jump = real();
     else if (key == "estimator_model_bias_jump_needs_flag") s.estimator.model_bias_jump_needs_flag = py::cast<bool>(v);
     else if (key == "estimator_model_bias_clipped") s.estimator.model_bias_clipped = py::cast<bool>(v);
+    else if (key == "estimator_model_distrust_share") s.estimator.model_distrust_share = real();
+    else if (key == "estimator_model_distrust_steps") s.estimator.model_distrust_steps = py::cast<int>(v);
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_setpoint_weight") s.derivative_setpoint_weight = vector_from(v, n_, key);
     else if (key == "derivative_filter_time") s.derivative_filter_time = real();
@@ -379,6 +382,11 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       set_estimator_gains(options, py::cast<std::vector<double>>(value), "run_scenario: estimator");
     } else if (key == "bias_from_measurements") {
       options.estimator_bias_from_measurements = py::cast<bool>(value);
+    } else if (key == "model_distrust") {
+      options.estimator_model_distrust_share = py::cast<double>(value);
+      if (!(options.estimator_model_distrust_share >= 0.0 && options.estimator_model_distrust_share < 1.0)) {
+        throw py::value_error("run_scenario: model_distrust must lie in [0, 1)");
+      }
     } else if (key == "bias_clip") {
       options.estimator_bias_clipped = py::cast<bool>(value);
     } else if (key == "bias_jump_needs_flag") {
@@ -519,7 +527,7 @@ void bind_controller(py::module_& mod) {
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, fallback_gains ('fixed' or 'held': the gains out of the model's domain), gain_smoothness, learning_rate, carry_adam_moments, "
           "derivative_filter, setpoint_weights ((b, c) on the controlled coordinates), anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), error_weight (x Q and Q_T), terminal_weight (x Q), input_weight (x R), gains, barrier, "
-          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
+          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, model_distrust (the estimator acts on the measurement while the monitor flags more than this share of the steps; 0: off), faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");
   mod.def(

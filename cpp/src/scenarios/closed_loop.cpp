@@ -186,6 +186,7 @@ class AdaptiveLoop : public LoopController {
       s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag.value_or(false);
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
       s.estimator.model_bias_clipped = options.estimator_bias_clipped.value_or(false);
+      s.estimator.model_distrust_share = options.estimator_model_distrust_share;
     }
     model_->check_fits(s);
     pid_ = std::make_unique<Controller>(model_->net, s, constraint);
@@ -821,7 +822,10 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                                         (options.estimator_bias_jump_needs_flag.value_or(false) ? " on flag" : "")
                                                   : "") +
                                              (options.estimator_bias_from_measurements ? ",measurements" : "") +
-                                             (options.estimator_bias_clipped.value_or(false) ? ",clipped" : "")
+                                             (options.estimator_bias_clipped.value_or(false) ? ",clipped" : "") +
+                                             (options.estimator_model_distrust_share > 0.0
+                                                  ? ",distrust " + std::to_string(options.estimator_model_distrust_share)
+                                                  : "")
                                        : "off"}};
 
   const double budget_us = options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt;

@@ -159,6 +159,9 @@ struct RunOptions {
   // Its samples clipped to the measurement monitor's limit (StateEstimatorSettings::
   // model_bias_clipped); not given: the preset's (offset-free: on without sensor noise).
   std::optional<bool> estimator_bias_clipped;
+  // The estimator acts on the measurement while the monitor flags more than this share of the
+  // steps (StateEstimatorSettings::model_distrust_share; 0: off).
+  double estimator_model_distrust_share = 0.0;
   std::vector<Fault> faults;
   // The simulated ("real") plant: its registration's default parameters with these set by name
   // (a plant that differs from the nominal model a PINN was trained on). nominal-mpc, the

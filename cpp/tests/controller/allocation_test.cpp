@@ -81,6 +81,9 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.estimator.model_bias_fast_gain.setConstant(variant == 2 || variant == 6 ? 0.5f : 0.0f);
       settings.estimator.model_bias_jump_needs_flag = variant == 2;
       settings.estimator.model_bias_clipped = variant == 6;
+      // Variant 6 distrusts the model after a few flagged steps (the dropout, the far measurement).
+      settings.estimator.model_distrust_share = variant == 6 ? 0.3f : 0.0f;
+      settings.estimator.model_distrust_steps = 2;
       // The PID block: setpoint weights, and feed-forward, manual mode and external gains below.
       settings.setpoint_weight.setConstant(variant == 4 ? 0.5f : 1.0f);
       settings.derivative_setpoint_weight.setConstant(variant == 4 ? 0.0f : 1.0f);

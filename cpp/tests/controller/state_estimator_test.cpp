@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <memory>
 #include <random>
 #include <string>
@@ -22,14 +23,17 @@ using State = Controller::State;
 struct LoopTrace {
   std::vector<State> truth, measured, estimate, disturbance, model_bias;
   std::vector<double> input;
+  std::vector<bool> distrusted, flagged;
 };
 
-// Closes the loop on the model (plus `plant_bias` per interval from step `bias_from` on) towards
+// Closes the loop on the model (plus `plant_bias` per interval in steps [bias_from, bias_until),
+// with alternating signs where `alternate`) towards
 // z_ref = 0.3 for `steps` steps; the measurement is the true state plus `offset` plus Gaussian
 // noise of `sigma` on z (fixed seed), plus `spike` on z at step `spike_at`.
 LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Settings& settings, int steps,
                    const State& offset, double sigma, const State& plant_bias = State::Zero(), int bias_from = 0,
-                   int spike_at = -1, double spike = 0.0) {
+                   int spike_at = -1, double spike = 0.0, int bias_until = std::numeric_limits<int>::max(),
+                   bool alternate = false) {
   auto controller = std::make_unique<Controller>(model.net, settings);
   Net::Workspace workspace;
   std::mt19937_64 rng(7);
@@ -48,12 +52,14 @@ LoopTrace run_loop(const pinnpid::PinnModel<Net>& model, const Controller::Setti
     trace.disturbance.push_back(r.disturbance);
     trace.model_bias.push_back(r.model_bias);
     trace.input.push_back(r.input(0));
+    trace.distrusted.push_back(r.model_distrusted);
+    trace.flagged.push_back(r.has(pinnpid::StepStatus::kInconsistentMeasurement));
     Net::Input z;
     z << settings.dt, x, r.input;
     Net::Output next;
     model.net.forward(z, next, workspace);
     x = next;
-    if (k >= bias_from) x += plant_bias;
+    if (k >= bias_from && k < bias_until) x += (alternate && k % 2 ? -1.0 : 1.0) * plant_bias;
   }
   return trace;
 }
@@ -266,6 +272,63 @@ TEST(StateEstimator, GatedModelBiasJumpFollowsOnlyAChangeTheMonitorFlags) {
   }
 }
 
+// model_distrust_share: a plant that jumps by +-5 x the monitor's limit on z every interval
+// (a model that disagrees with every measurement, while the plant stays in the box) is flagged
+// nearly every step; once the average of the flagged steps over about 20 passes 0.5 the
+// estimate is the measurement itself, until the plant agrees with the model again and the
+// average falls below 0.25. Without a flagged step the loop is bit for bit the loop without
+// the setting.
+TEST(StateEstimator, DistrustedModelLeavesTheEstimateToTheMeasurement) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto trusting = estimator_settings(model, 0.05, 0.0);
+  auto distrusting = trusting;
+  distrusting.estimator.model_distrust_share = 0.5;
+  distrusting.estimator.model_distrust_steps = 20;
+  const State limit = trusting.innovation_limit * (trusting.state_domain.upper - trusting.state_domain.lower);
+  const LoopTrace quiet = run_loop(model, distrusting, 150, State::Zero(), 0.0);
+  const LoopTrace quiet_trusting = run_loop(model, trusting, 150, State::Zero(), 0.0);
+  for (std::size_t k = 0; k < quiet.input.size(); ++k) {
+    ASSERT_FALSE(quiet.distrusted[k]) << "step " << k;
+    ASSERT_EQ(quiet.input[k], quiet_trusting.input[k]) << "step " << k;
+  }
+  const int from = 50, until = 120;
+  const State push(5.0 * limit(0), 0.0);
+  const LoopTrace off = run_loop(model, trusting, 250, State::Zero(), 0.0, push, from, -1, 0.0, until, true);
+  const LoopTrace on = run_loop(model, distrusting, 250, State::Zero(), 0.0, push, from, -1, 0.0, until, true);
+  // The rule, from the monitor's flags: an exponential average over 20 steps, in above 0.5,
+  // out below 0.25.
+  double share = 0.0;
+  bool expected = false;
+  std::size_t first = 0, last = 0, flagged = 0;
+  for (std::size_t k = 1; k < on.distrusted.size(); ++k) {
+    share += ((on.flagged[k] ? 1.0 : 0.0) - share) / 20.0;
+    expected = share > 0.5 ? true : (share < 0.25 ? false : expected);
+    ASSERT_EQ(on.distrusted[k], expected) << "step " << k << ", share " << share;
+    flagged += on.flagged[k];
+    if (on.distrusted[k] && first == 0) first = k;
+    if (on.distrusted[k]) last = k;
+  }
+  ASSERT_GT(first, static_cast<std::size_t>(from));
+  EXPECT_LT(first, static_cast<std::size_t>(from + 30));
+  EXPECT_GT(last, static_cast<std::size_t>(until));
+  EXPECT_LT(last, on.distrusted.size() - 1) << "never trusted the model again";
+  double error_on = 0.0, error_off = 0.0;
+  for (std::size_t k = first; k <= last; ++k) {
+    // No disturbance gain: y - d = y, up to the rounding of prediction + (y - prediction).
+    const double rounding = 4.0 * std::numeric_limits<double>::epsilon() * (1.0 + on.measured[k].cwiseAbs().maxCoeff());
+    ASSERT_LE((on.estimate[k] - on.measured[k]).cwiseAbs().maxCoeff(), rounding) << "step " << k;
+  }
+  for (std::size_t k = first; k < static_cast<std::size_t>(until); ++k) {
+    error_on = std::max(error_on, std::fabs(on.estimate[k](0) - on.truth[k](0)));
+    error_off = std::max(error_off, std::fabs(off.estimate[k](0) - off.truth[k](0)));
+  }
+  std::printf("z jumps by +-%.3g (5 x the monitor's limit) from step %d to %d: %zu steps flagged, distrusted from %zu "
+              "to %zu; largest |z_hat - z| while distrusted %.3g, trusting %.3g\n",
+              push(0), from, until, flagged, first, last, error_on, error_off);
+  EXPECT_LT(error_on, 1e-6 * limit(0));
+  EXPECT_GT(error_off, limit(0));
+}
+
 // Sensor noise is averaged through the model: the estimate is closer to the truth than the
 // measurement, and the applied input varies less than on the raw measurement.
 // model_bias_clipped: a sample enters the bias at most the measurement monitor's limit
@@ -344,6 +407,17 @@ TEST(StateEstimator, GainsOutsideTheUnitIntervalAreRejected) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("model_bias_jump"), std::string::npos) << e.what();
   }
+  s.estimator.model_bias_jump = 4.0;
+  s.estimator.model_distrust_share = 1.0;
+  try {
+    Controller controller(model.net, s);
+    FAIL() << "accepted a model_distrust_share of 1";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("model_distrust_share"), std::string::npos) << e.what();
+  }
+  s.estimator.model_distrust_share = 0.5;
+  s.estimator.model_distrust_steps = 0;
+  EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
 }
 
 // A dropout (non-finite measurement) restarts the observer from the next measurement, less
