@@ -7,6 +7,7 @@ import dataclasses
 import importlib.util
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -238,7 +239,7 @@ def test_the_distrust_comparison_runs_every_cached_model_without_and_with_the_sh
         distrust.main(["--out", str(tmp_path), "--plants", "msd", "--share", "1.0"])
     models = tmp_path / "msd" / "some-run" / "models"
     models.mkdir(parents=True)
-    (models / "committed.pinn").write_bytes(open(pinnpid.BUILTIN_PLANTS["msd"]["model"], "rb").read())
+    (models / "committed.pinn").write_bytes(Path(pinnpid.BUILTIN_PLANTS["msd"]["model"]).read_bytes())
     assert distrust.main(["--out", str(tmp_path), "--plants", "msd", "--share", "0.5"]) == 0
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| committed |"))
     iae, tv, iae_distrust, tv_distrust, ratio = (float(cell) for cell in row.strip("|").split("|")[1:])

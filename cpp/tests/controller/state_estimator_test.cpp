@@ -400,21 +400,20 @@ TEST(StateEstimator, GainsOutsideTheUnitIntervalAreRejected) {
   s.estimator.model_bias_fast_gain << 0.0, 1.5;
   EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
   s.estimator.model_bias_fast_gain << 0.0, 0.5;
+  // The message names the setting.
+  const auto expect_rejected_naming = [&model](const Controller::Settings& bad, const std::string& name) {
+    try {
+      Controller controller(model.net, bad);
+      ADD_FAILURE() << "accepted a bad " << name;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  };
   s.estimator.model_bias_jump = 0.0;
-  try {
-    Controller controller(model.net, s);
-    FAIL() << "accepted a model_bias_jump of 0";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("model_bias_jump"), std::string::npos) << e.what();
-  }
+  expect_rejected_naming(s, "model_bias_jump");
   s.estimator.model_bias_jump = 4.0;
   s.estimator.model_distrust_share = 1.0;
-  try {
-    Controller controller(model.net, s);
-    FAIL() << "accepted a model_distrust_share of 1";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("model_distrust_share"), std::string::npos) << e.what();
-  }
+  expect_rejected_naming(s, "model_distrust_share");
   s.estimator.model_distrust_share = 0.5;
   s.estimator.model_distrust_steps = 0;
   EXPECT_THROW(Controller(model.net, s), std::invalid_argument);
