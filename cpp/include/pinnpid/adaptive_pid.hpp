@@ -41,6 +41,7 @@
 #include "pinnpid/detail/horizon_problem.hpp"
 #include "pinnpid/detail/input_saturation.hpp"
 #include "pinnpid/detail/model_bias_tracker.hpp"
+#include "pinnpid/detail/model_distrust.hpp"
 #include "pinnpid/gain_constraint.hpp"
 #include "pinnpid/mlp_common.hpp"  // PINNPID_HAS_SETUP_API
 #include "pinnpid/step_status.hpp"
@@ -162,8 +163,7 @@ class AdaptivePid {
     has_previous_ = false;
     has_reference_ = false;
     on_fallback_gains_ = false;
-    model_distrusted_ = false;
-    flagged_share_ = Scalar(0);
+    distrust_.reset();
     gap_ = 1;
     const int n = state_size();
     for (State* x : {&x_previous_, &measured_previous_, &r_previous_, &disturbance_, &integral_, &derivative_,
@@ -250,7 +250,7 @@ class AdaptivePid {
     const State state = estimate(measured, predicted, flagged);
     out.disturbance = disturbance_;
     out.model_bias = problem_.model_bias();
-    out.model_distrusted = model_distrusted_;
+    out.model_distrusted = distrust_.distrusted();
     prepare_initial_conditions(state);
 
     if (manual_) {
@@ -650,14 +650,9 @@ class AdaptivePid {
     if (predicted) {
       const State innovation = measured - prediction_ - disturbance_;
       if (e.model_distrust_share > Scalar(0)) {
-        flagged_share_ += (Scalar(flagged.any() ? 1 : 0) - flagged_share_) / Scalar(e.model_distrust_steps);
-        if (flagged_share_ > e.model_distrust_share) {
-          model_distrusted_ = true;
-        } else if (flagged_share_ < Scalar(0.5) * e.model_distrust_share) {
-          model_distrusted_ = false;
-        }
+        distrust_.update(flagged.any(), e.model_distrust_share, e.model_distrust_steps);
       }
-      if (model_distrusted_) {
+      if (distrust_.distrusted()) {
         // State gain 1, the same expression: with state_gain 1 already, bit for bit the same.
         state = prediction_ + innovation;
       } else {
@@ -1007,8 +1002,6 @@ class AdaptivePid {
   bool frozen_ = false;
   bool manual_ = false;
   bool on_fallback_gains_ = false;  // the out-of-domain fallback's gains apply (hysteresis)
-  bool model_distrusted_ = false;   // the estimator acts on the measurement (model_distrust_share)
-  Scalar flagged_share_ = Scalar(0);  // average of the monitor's flagged steps (model_distrust_steps)
   InputVector manual_input_;
   bool has_previous_ = false;
   bool has_reference_ = false;
@@ -1026,6 +1019,7 @@ class AdaptivePid {
   State measured_previous_;
   typename Model::Output measured_prediction_;
   detail::ModelBiasTracker<State> bias_tracker_;  // w's update (and its change detector)
+  detail::ModelDistrust<Scalar> distrust_;        // the estimate is the measurement (model_distrust_share)
   InputVector input_previous_;
   InputVector output_previous_;
   GainVector last_good_gains_;
