@@ -275,6 +275,29 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
         pinnpid.run_scenario("msd-servo", "fixed", gains=[1.0, 2.0])
 
 
+def test_run_scenario_returns_the_measurement_and_the_estimate_the_controller_acted_on() -> None:
+    base = {"deterministic": True, "max_iterations": 5}
+    fixed = pinnpid.run_scenario("two-tank-levels", "fixed")
+    adaptive = pinnpid.run_scenario("two-tank-levels", "adaptive", **base)
+    noise_free = pinnpid.run_scenario("two-tank-levels", "adaptive", noise=0.0, **base)
+    for run in (fixed, adaptive, noise_free):
+        for key in ("measured", "estimate", "model_bias"):
+            assert run[key].shape == run["x"].shape
+            assert np.isnan(run[key][-1]).all()  # the end row: no step there
+    # The 1 % multiplicative sensor noise: measured = x (1 + 0.01 n).
+    relative = fixed["measured"][:-1] / fixed["x"][:-1] - 1.0
+    assert 0.005 < np.std(relative) < 0.015
+    np.testing.assert_array_equal(fixed["estimate"], fixed["measured"])  # the PID acts on the measurement
+    assert (fixed["model_bias"][:-1] == 0.0).all()  # no estimator
+    # The offset-free preset's observer: the estimate lies between the true state and the noisy
+    # measurement (state gain 0.05), and it learns a model bias.
+    steps = slice(10, -1)
+    assert np.abs(adaptive["estimate"][steps] - adaptive["x"][steps]).mean() < \
+        np.abs(adaptive["measured"][steps] - adaptive["x"][steps]).mean()
+    assert np.isfinite(adaptive["model_bias"][:-1]).all() and np.abs(adaptive["model_bias"][:-1]).max() > 0
+    np.testing.assert_array_equal(noise_free["measured"][:-1], noise_free["x"][:-1])
+
+
 def test_out_of_the_domain_the_offset_free_preset_falls_back_to_the_fixed_gains() -> None:
     base = {"deterministic": True, "max_iterations": 5, "x0": [3.0, 0.0]}  # beyond the MSD model's box
     fixed = pinnpid.run_scenario("msd-servo", "fixed")
@@ -418,3 +441,25 @@ def test_the_anti_windup_integral_box_rate_limit_and_deadband_keys() -> None:
     with pytest.raises(ValueError, match="kBackCalculation needs kPerCoordinate"):
         pinnpid.AdaptivePid(MSD, {"gain_lower": [0] * 6, "gain_upper": [1] * 6, "gain_structure": "full_matrix",
                                   "anti_windup_strategy": "back_calculation"})
+
+
+def test_the_gain_weighted_integral_keeps_its_term_across_a_gain_change() -> None:
+    msd = {"gain_lower": [0.0, 0.0, 0.0], "gain_upper": [5.0, 5.0, 5.0], "deterministic": True}
+    x, reference = np.array([0.0, 0.0]), np.array([0.2, 0.0])
+    weighted = pinnpid.AdaptivePid(MSD, {**msd, "integral_form": "gain_weighted"})
+    weighted.set_gains(np.array([1.0, 2.0, 0.0]), adapt=False)
+    for _ in range(3):
+        weighted.step(x, reference)
+    # Two intervals of dT e, integrated with Ki = 2: the integral term itself.
+    assert weighted.integral_error[0] == pytest.approx(2.0 * 2 * 0.2 * 0.2, abs=1e-12)
+    weighted.set_gains(np.array([1.0, 0.5, 0.0]), adapt=False)
+    # Kp e + the term as integrated + one interval at the new Ki.
+    assert weighted.step(x, reference)["input"][0] == pytest.approx(0.2 + 0.16 + 0.5 * 0.2 * 0.2, abs=1e-12)
+    with pytest.raises(ValueError, match="unknown value 'sometimes'"):
+        pinnpid.AdaptivePid(MSD, {**msd, "integral_form": "sometimes"})
+    with pytest.raises(ValueError, match="integral_form kGainWeighted takes no integral box"):
+        pinnpid.AdaptivePid(MSD, {**msd, "integral_form": "gain_weighted", "integral_upper": [1.0, 1.0]})
+    run = pinnpid.run_scenario("msd-servo", "adaptive", deterministic=True, max_iterations=5, integral_form="gain-weighted")
+    assert run["metrics"]["settings"]["integral_form"] == "gain-weighted"
+    with pytest.raises(ValueError, match="unknown integral form 'sometimes'"):
+        pinnpid.run_scenario("msd-servo", "adaptive", integral_form="sometimes")

@@ -356,6 +356,8 @@ class AdaptivePid {
 
   // The optimisation variables after the last step (warm start of the next one).
   const ParameterVector& parameters() const noexcept { return parameters_; }
+  // The integral state of the PID law: the error integral e_int, or with
+  // IntegralForm::kGainWeighted the integral term I of each input (input units).
   const State& integral_error() const noexcept { return integral_; }
   // The rollout of the last evaluation (step() or cost()): states 0..horizon, inputs
   // 0..horizon-1 (optimiser saturation).
@@ -456,6 +458,18 @@ class AdaptivePid {
         s.gain_structure != GainStructure::kPerCoordinate) {
       return "anti_windup_strategy kBackCalculation needs kPerCoordinate gains (with kFullMatrix the input "
              "correction has no unique error-integral preimage)";
+    }
+    if (s.integral_form != IntegralForm::kErrorIntegral && s.integral_form != IntegralForm::kGainWeighted) {
+      return "integral_form must be one of the IntegralForm values";
+    }
+    if (s.integral_form == IntegralForm::kGainWeighted) {
+      if (s.gain_structure != GainStructure::kPerCoordinate) {
+        return "integral_form kGainWeighted needs kPerCoordinate gains (each integral term feeds one input)";
+      }
+      if (s.integral_lower.array().isFinite().any() || s.integral_upper.array().isFinite().any()) {
+        return "integral_form kGainWeighted takes no integral box (integral_lower, integral_upper bound the error "
+               "integral of kErrorIntegral)";
+      }
     }
     const auto finite_non_negative = [](const auto& v) { return (v.array() >= Scalar(0)).all() && v.allFinite(); };
     if (!finite_non_negative(s.error_deadband)) return "error_deadband must be finite and non-negative";
@@ -559,14 +573,17 @@ class AdaptivePid {
     const bool back_calculation =
         settings_.anti_windup && settings_.anti_windup_strategy == AntiWindupStrategy::kBackCalculation;
     const bool conditional = settings_.anti_windup && !back_calculation;
+    const bool gain_weighted = problem_.gain_weighted();
     State integral = integral_;
     for (int l = 0; l < state_size(); ++l) {
-      if (!(conditional && winds_up(l, increment(l)))) integral(l) += increment(l);
+      // kGainWeighted: I_l integrates Ki_l times the increment, with the gains of the last step.
+      const Scalar weight = gain_weighted && l < input_size() ? last_good_gains_(input_size() + l) : Scalar(1);
+      if (!(conditional && winds_up(l, increment(l)))) integral(l) += weight * increment(l);
       if (back_calculation && l < input_size()) {
         // Ki_l e_int_l += span / T_t (u_l - v_l) with the last step's input u (as applied,
         // held over the span), its PID output v and its gains (kPerCoordinate: e_int_l feeds
-        // input l alone); skipped where Ki_l == 0.
-        const Scalar ki = last_good_gains_(input_size() + l);
+        // input l alone); skipped where Ki_l == 0. kGainWeighted: I_l += span / T_t (u_l - v_l).
+        const Scalar ki = gain_weighted ? Scalar(1) : last_good_gains_(input_size() + l);
         if (ki != Scalar(0)) {
           integral(l) += span / settings_.tracking_time_constant * (input_previous_(l) - output_previous_(l)) / ki;
         }
@@ -891,13 +908,14 @@ class AdaptivePid {
 
   // Bumpless transfer (manual mode, the fallback gains): the error integral of each coordinate
   // i with Ki_i != 0 such that the PID law with the last good gains gives `input`
-  // (kPerCoordinate only; clipped to the integral's bounds).
+  // (kPerCoordinate only; clipped to the integral's bounds). kGainWeighted: the integral term
+  // itself, also where Ki_i = 0.
   void track_input(const InputVector& input) noexcept {
     if (settings_.gain_structure != GainStructure::kPerCoordinate) return;
     InputVector output;
     problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
     for (int i = 0; i < input_size(); ++i) {
-      const Scalar ki = last_good_gains_(input_size() + i);
+      const Scalar ki = problem_.gain_weighted() ? Scalar(1) : last_good_gains_(input_size() + i);
       if (!(std::fabs(ki) > Scalar(0))) continue;
       Scalar& integral = problem_.initial_integral()(i);
       integral = detail::safe_clip(integral + (input(i) - output(i)) / ki, settings_.integral_lower(i),

@@ -103,6 +103,25 @@ enum class AntiWindupStrategy : int {
   kBackCalculation = 1,
 };
 
+// What the integral action integrates (kPerCoordinate gains).
+enum class IntegralForm : int {
+  // The paper's u = Kp e + Ki e_int + Kd e_deri with e_int the error integral: a new Ki scales
+  // all that was integrated. With the gains re-optimised every step, the optimiser can then
+  // choose Ki so that Ki e_int is whatever input its model asks for, and the integral action no
+  // longer removes an offset the model does not predict (measured on two-tank-disturbance:
+  // docs/results.md).
+  kErrorIntegral = 0,
+  // u = Kp e + I + Kd e_deri with I the integral of Ki e (in input units: I_i += Ki_i x the
+  // error's increment of coordinate i; in the applied law with the last step's gains, which
+  // set_gains replaces), the form of industrial PIDs with gain scheduling and of
+  // ros2_controllers (i_term += i dT e): a gain change leaves I as it is, so no choice of
+  // gains undoes what has been integrated and the input at rest holds only where the error is
+  // zero (for Ki > 0). Back-calculation adds dT / T_t (u - v) to I (no division by Ki), and the
+  // bumpless transfers set I directly (also where Ki = 0). kPerCoordinate gains only, and no
+  // integral box (integral_lower, integral_upper are in error-integral units).
+  kGainWeighted = 1,
+};
+
 struct AdamSettings {
   double learning_rate = 1e-2;
   double beta1 = 0.9;
@@ -347,6 +366,8 @@ struct AdaptivePidSettings {
   bool anti_windup = true;
   // Conditional integration (the default) or back-calculation (see AntiWindupStrategy).
   AntiWindupStrategy anti_windup_strategy = AntiWindupStrategy::kConditionalIntegration;
+  // The error integral (the paper's, the default) or the integral of Ki e (see IntegralForm).
+  IntegralForm integral_form = IntegralForm::kErrorIntegral;
   // T_t [s] of kBackCalculation: per interval, the integral term closes the fraction dT / T_t
   // of the gap between the saturated input and the unclipped output (T_t >= dT avoids
   // overshooting it). Must be positive (+inf: no tracking). Used only with kBackCalculation.

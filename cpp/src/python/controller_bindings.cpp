@@ -228,6 +228,10 @@ class ControllerImpl final : public ControllerHandle {
           v, key, {{"conditional_integration", AntiWindupStrategy::kConditionalIntegration},
                    {"back_calculation", AntiWindupStrategy::kBackCalculation}});
     }
+    else if (key == "integral_form") {
+      s.integral_form = enum_from<IntegralForm>(
+          v, key, {{"error_integral", IntegralForm::kErrorIntegral}, {"gain_weighted", IntegralForm::kGainWeighted}});
+    }
     else if (key == "tracking_time_constant") s.tracking_time_constant = real();
     else if (key == "error_deadband") s.error_deadband = vector_from(v, n_, key);
     else if (key == "error_penalty_width") s.error_penalty_width = vector_from(v, n_, key);
@@ -354,6 +358,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.derivative_setpoint_weight = bc(1);
     }
     else if (key == "anti_windup") options.anti_windup = py::cast<std::string>(value);
+    else if (key == "integral_form") options.integral_form = py::cast<std::string>(value);
     else if (key == "tracking_time_constant") options.tracking_time_constant = py::cast<double>(value);
     else if (key == "input_rate_limit") options.input_rate_limit = py::cast<double>(value);
     else if (key == "error_deadband") options.error_deadband = py::cast<double>(value);
@@ -413,6 +418,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
   const auto p = static_cast<Eigen::Index>(result.gain_names.size());
   Vector t(rows), cost(rows), compute(rows);
   Eigen::MatrixXd x(rows, n), reference(rows, n), input(rows, m), gains(rows, p);
+  Eigen::MatrixXd measured(rows, n), estimate(rows, n), model_bias(rows, n);
   std::vector<int> iterations;
   std::vector<std::string> status;
   for (Eigen::Index k = 0; k < rows; ++k) {
@@ -421,6 +427,9 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     x.row(k) = row.x.transpose();
     reference.row(k) = row.reference.transpose();
     input.row(k) = row.input.transpose();
+    measured.row(k) = row.measured.transpose();
+    estimate.row(k) = row.estimate.transpose();
+    model_bias.row(k) = row.model_bias.transpose();
     for (Eigen::Index i = 0; i < p; ++i) gains(k, i) = i < row.gains.size() ? row.gains(i) : std::nan("");
     cost(k) = row.cost;
     compute(k) = row.compute_us;
@@ -433,6 +442,9 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
   out["reference"] = reference;
   out["input"] = input;
   out["gains"] = gains;
+  out["measured"] = measured;
+  out["estimate"] = estimate;
+  out["model_bias"] = model_bias;
   out["gain_names"] = result.gain_names;
   out["cost"] = cost;
   out["iterations"] = iterations;
@@ -523,10 +535,10 @@ void bind_controller(py::module_& mod) {
       "'NAME=VALUE[,NAME=VALUE...]' -> {NAME: VALUE}, as pinnpid-sim --plant-parameters reads it; ValueError "
       "naming the item that is not of that form.");
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
-          "Run a pinnpid-sim scenario; returns its trajectory as arrays and its metrics (dict). Keyword "
+          "Run a pinnpid-sim scenario; returns its trajectory as arrays (t, x, reference, input, gains; measured: what the controller was given, estimate: the state it acted on, model_bias: the adaptive controller's estimated model bias, 0 for the fixed PIDs, NaN for the MPCs) and its metrics (dict). Keyword "
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, fallback_gains ('fixed' or 'held': the gains out of the model's domain), gain_smoothness, learning_rate, carry_adam_moments, "
-          "derivative_filter, setpoint_weights ((b, c) on the controlled coordinates), anti_windup, tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), error_weight (x Q and Q_T), terminal_weight (x Q), input_weight (x R), gains, barrier, "
+          "derivative_filter, setpoint_weights ((b, c) on the controlled coordinates), anti_windup, integral_form ('error' or 'gain-weighted': the integral of Ki e), tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), error_weight (x Q and Q_T), terminal_weight (x Q), input_weight (x R), gains, barrier, "
           "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, model_distrust (the estimator acts on the measurement while the monitor flags more than this share of the steps; 0: off), faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");

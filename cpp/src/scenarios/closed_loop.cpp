@@ -40,6 +40,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 struct ControllerOutput {
   Eigen::VectorXd input, gains;
+  Eigen::VectorXd estimate, model_bias;  // AdaptivePid's (fixed and tuned too); empty for the MPCs
   double cost = kNaN;
   int iterations = 0;
   double compute_us = 0.0;
@@ -71,6 +72,11 @@ GainRegularization parse_gain_centre(const std::string& name) {
   if (name == "initial" || name == "fixed" || name == "tuned") return GainRegularization::kTowardsInitialGains;
   if (name == "last") return GainRegularization::kTowardsLastGains;
   throw std::invalid_argument("unknown gain centre '" + name + "' (zero, initial, fixed, tuned, last)");
+}
+IntegralForm parse_integral_form(const std::string& name) {
+  if (name == "error") return IntegralForm::kErrorIntegral;
+  if (name == "gain-weighted") return IntegralForm::kGainWeighted;
+  throw std::invalid_argument("unknown integral form '" + name + "' (error, gain-weighted)");
 }
 AntiWindupStrategy parse_anti_windup(const std::string& name) {
   if (name == "conditional") return AntiWindupStrategy::kConditionalIntegration;
@@ -163,6 +169,7 @@ class AdaptiveLoop : public LoopController {
     if (options.carry_adam_moments) s.adam.reset_moments_each_step = false;
     s.derivative_filter_time = options.derivative_filter;
     s.anti_windup_strategy = parse_anti_windup(options.anti_windup);
+    s.integral_form = parse_integral_form(options.integral_form);
     if (options.tracking_time_constant > 0.0) s.tracking_time_constant = options.tracking_time_constant;
     if (options.input_rate_limit > 0.0) s.input_rate_limit.setConstant(options.input_rate_limit);
     for (int i : sc.controlled) {
@@ -206,6 +213,8 @@ class AdaptiveLoop : public LoopController {
     out.iterations = r.iterations;
     out.compute_us = r.compute_us;
     out.status = to_string(r.status);
+    out.estimate = pid_->predicted_state(0);  // the state this step acted on (also with frozen gains)
+    out.model_bias = r.model_bias;
     return out;
   }
   void freeze() override { pid_->freeze_gains(true); }
@@ -798,6 +807,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"setpoint_weights", std::to_string(options.setpoint_weight) + "," +
                                               std::to_string(options.derivative_setpoint_weight)},
                      {"anti_windup", options.anti_windup},
+                     {"integral_form", options.integral_form},
                      {"tracking_time_constant", std::to_string(options.tracking_time_constant)},
                      {"input_rate_limit", std::to_string(options.input_rate_limit)},
                      {"error_deadband", std::to_string(options.error_deadband)},
@@ -892,6 +902,9 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
     row.reference = sc.reference_at(t);
     row.input = out.input;
     row.gains = out.gains;
+    row.measured = measured;
+    row.estimate = out.estimate.size() ? out.estimate : measured;
+    row.model_bias = out.model_bias.size() ? out.model_bias : Eigen::VectorXd::Constant(x.size(), kNaN);
     row.cost = out.cost;
     row.iterations = out.iterations;
     row.compute_us = out.compute_us;
@@ -915,6 +928,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
   end.reference = sc.reference_at(end.t);
   end.input = Eigen::VectorXd::Constant(sc.input_size(), kNaN);
   end.gains = Eigen::VectorXd::Constant(static_cast<Eigen::Index>(result.gain_names.size()), kNaN);
+  end.measured = end.estimate = end.model_bias = Eigen::VectorXd::Constant(x.size(), kNaN);
   end.cost = kNaN;
   end.compute_us = kNaN;
   end.cpu_us = kNaN;

@@ -104,6 +104,9 @@ struct RunOptions {
   // constant T_t [s] (<= 0: the settings' default); a hard limit on |u_k - u_{k-1}| per interval
   // on every input (<= 0: none); an error deadband on the controlled coordinates (0: none).
   std::string anti_windup = "conditional";
+  // What the integral action integrates (AdaptivePidSettings::integral_form): "error" (the
+  // paper's Ki e_int) or "gain-weighted" (the integral of Ki e).
+  std::string integral_form = "error";
   double tracking_time_constant = 0.0;
   double input_rate_limit = 0.0;
   double error_deadband = 0.0;
@@ -178,6 +181,11 @@ struct RunOptions {
 struct TrajectoryRow {
   double t = 0.0;
   Eigen::VectorXd x, reference, input, gains;
+  // What the controller was given (sensor noise and faults included), the state it acted on
+  // (AdaptivePid's estimate, the measurement where its estimator is off, as for the fixed and
+  // tuned PIDs; the measurement for the MPCs) and AdaptivePid's model bias (NaN for the MPCs);
+  // not in the CSV. NaN in the end row.
+  Eigen::VectorXd measured, estimate, model_bias;
   double cost = 0.0;
   int iterations = 0;
   double compute_us = 0.0;  // step() wall time as the controller measured it (its budget clock)

@@ -9,7 +9,7 @@
 //               [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--gains a,b,..]
 //               [--barrier R0,R1] [--derivative-filter TF]
 //               [--setpoint-weights B,C] [--preview]
-//               [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]
+//               [--anti-windup conditional|back-calculation] [--integral-form error|gain-weighted] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]
 //               [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag]
 //               [--[no-]bias-clip] [--model-distrust S] [--fault KIND@START+STEPS ...]
@@ -82,7 +82,7 @@ void usage(std::ostream& out) {
          "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last] [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip] [--model-distrust S]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last] [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--integral-form error|gain-weighted] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip] [--model-distrust S]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -146,6 +146,7 @@ int main(int argc, char** argv) {
         options.derivative_setpoint_weight = bc(1);
       }
       else if (flag == "--anti-windup") options.anti_windup = value();
+      else if (flag == "--integral-form") options.integral_form = value();
       else if (flag == "--tracking-time") options.tracking_time_constant = parse_double(flag, value());
       else if (flag == "--rate-limit") options.input_rate_limit = parse_double(flag, value());
       else if (flag == "--deadband") options.error_deadband = parse_double(flag, value());

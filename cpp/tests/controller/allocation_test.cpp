@@ -84,11 +84,13 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       // Variant 6 distrusts the model after a few flagged steps (the dropout, the far measurement).
       settings.estimator.model_distrust_share = variant == 6 ? 0.3f : 0.0f;
       settings.estimator.model_distrust_steps = 2;
-      // The PID block: setpoint weights, and feed-forward, manual mode and external gains below.
+      // The PID block: setpoint weights, the gain-weighted integral, and feed-forward, manual mode
+      // and external gains below.
       settings.setpoint_weight.setConstant(variant == 4 ? 0.5f : 1.0f);
       settings.derivative_setpoint_weight.setConstant(variant == 4 ? 0.0f : 1.0f);
       settings.derivative_filter_time = variant == 4 ? 0.5f : 0.0f;
       settings.angle_wraparound(0) = variant == 4;
+      settings.integral_form = variant == 4 ? pinnpid::IntegralForm::kGainWeighted : pinnpid::IntegralForm::kErrorIntegral;
       // Variant 5: back-calculation anti-windup, the output rate limit, the error deadband,
       // a one-sided box on the error integral
       settings.anti_windup_strategy = variant == 5 ? pinnpid::AntiWindupStrategy::kBackCalculation

@@ -459,6 +459,62 @@ TEST(PidBlockGradient, BackCalculationAntiWindupMatchesCentralDifferences) {
   }
 }
 
+// IntegralForm::kGainWeighted in the rollout: I_{j+1} = I_j + Ki_j q_j (q_j the quadrature's
+// increment), v_j = Kp_j e_j + I_j + Kd_j e_deri_j. After 4 frozen-gain steps held near the
+// reference (unsaturated, so that the integral grows and the initial I is not 0), the cost at
+// a state far from it; both schedules and quadratures, conditional
+// integration and back-calculation (I += dT / T_t (u - v), no 1/Ki), the deadband's branch of
+// the quadrature with the Simpson cases; smooth saturation active. The cost differs from the
+// error-integral form's at the same gains (it is in the rollout).
+TEST(PidBlockGradient, GainWeightedIntegralMatchesCentralDifferences) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  for (auto schedule : {GainSchedule::kHeld, GainSchedule::kPerStep}) {
+    for (auto quadrature : {Quadrature::kTrapezoid, Quadrature::kSimpson}) {
+      for (bool back_calculation : {false, true}) {
+        auto settings = pinnpid_test::manipulator_settings(model);
+        settings.deterministic = true;
+        settings.gain_schedule = schedule;
+        settings.quadrature = quadrature;
+        if (quadrature == Quadrature::kSimpson) settings.error_deadband.setConstant(0.01);
+        if (back_calculation) {
+          settings.anti_windup_strategy = pinnpid::AntiWindupStrategy::kBackCalculation;
+          settings.tracking_time_constant = 0.5;
+        }
+        auto paper_settings = settings;
+        settings.integral_form = pinnpid::IntegralForm::kGainWeighted;
+        pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> controller(model.net, settings);
+        pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>, 20> paper(model.net, paper_settings);
+        const Eigen::Vector4d x(-1.6, 1.2, 0.1, -0.1);
+        const Eigen::Vector4d reference(0.0, 0.0, 0.0, 0.0);
+        const Eigen::Vector4d near(-0.2, 0.15, 0.0, 0.0);
+        Eigen::VectorXd held(6);
+        held << 1.0, 1.0, 1.0, 1.0, 0.3, 0.3;  // Kp, Ki, Kd of both joints
+        for (auto* c : {&controller, &paper}) {
+          ASSERT_TRUE(c->set_gains(held, false));
+          for (int k = 0; k < 4; ++k) c->step(near, reference);
+          c->freeze_gains(false);
+        }
+        ASSERT_GT(controller.integral_error().head<2>().cwiseAbs().minCoeff(), 1e-2);
+        std::mt19937 rng(17);
+        const std::vector<double> parameters = random_parameters(controller, rng, 0.2, {1.5, 1.5, 1.5, 1.5, 0.3, 0.3});
+        double scale = 0.0;
+        const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
+        const double with = controller.cost(x, reference, parameters.data());
+        EXPECT_TRUE(rollout_saturates(controller, 0.48));
+        const double without = paper.cost(x, reference, parameters.data());
+        std::printf("[ schedule %d quadrature %d back-calculation %d ] gain-weighted integral: relative gradient "
+                    "error %.2e (max |dC/dF| %.3g), cost %.6g (error integral %.6g)\n",
+                    static_cast<int>(schedule), static_cast<int>(quadrature), back_calculation ? 1 : 0, error, scale,
+                    with, without);
+        EXPECT_LE(error, 1e-6);
+        // The saturated inputs dominate the cost (measured: 6e-5 to 8e-3 of it differs), far
+        // above the cost's rounding (1e-13 of it).
+        EXPECT_GT(std::fabs(with - without), 1e-5 * std::fabs(without));
+      }
+    }
+  }
+}
+
 // The output rate limit in the rollout: u_j = u_{j-1} + sat_r(w_j - u_{j-1}), smooth and
 // hard as the box saturation, from a non-zero previous input, with the input-rate weight S on
 // (its du terms go through the chain du_j / du_{j-1} = 1 - rs_j). The limit is active in every

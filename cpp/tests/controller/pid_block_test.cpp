@@ -343,4 +343,70 @@ TEST(PidBlock, IntegralBoxClampsEachSideOfTheErrorIntegral) {
   EXPECT_NE(settings_error(model, bad).find("integral_lower must be <= 0 and integral_upper >= 0"), std::string::npos);
 }
 
+// IntegralForm::kGainWeighted: the integral term I integrates Ki e. With the gains frozen it is
+// Ki e_int of the paper's form (the same inputs to rounding); a new Ki leaves I as it is, where
+// the paper's form rescales all that was integrated; the manual transfer sets I itself, so it
+// is bumpless also where Ki = 0. The error is held constant (state and reference held) so that
+// every step's increment is dT e.
+TEST(PidBlock, GainWeightedIntegralKeepsItsTermAcrossAGainChange) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto s = frozen_settings(model);
+  auto weighted_settings = s;
+  weighted_settings.integral_form = pinnpid::IntegralForm::kGainWeighted;
+  const double kp = 1.2, ki = 1.0, kd = 1.2, dt = 0.2, e = 0.2;
+  Controller paper(model.net, s);
+  Controller weighted(model.net, weighted_settings);
+  paper.freeze_gains(true);
+  weighted.freeze_gains(true);
+  const State x(0.1, 0.0), reference(0.1 + e, 0.0);
+  double last = 0.0;
+  for (int k = 0; k < 6; ++k) {
+    const double u_paper = paper.step(x, reference).input(0);
+    last = weighted.step(x, reference).input(0);
+    EXPECT_NEAR(last, u_paper, 1e-12) << "step " << k;
+    EXPECT_NEAR(weighted.integral_error()(0), ki * paper.integral_error()(0), 1e-12) << "step " << k;
+  }
+  const double integrated = paper.integral_error()(0);  // whole intervals of dT e
+  EXPECT_GT(integrated, 3 * dt * e);
+  Controller::GainVector gains(3);
+  gains << kp, 0.25, kd;
+  ASSERT_TRUE(paper.set_gains(gains, false));
+  ASSERT_TRUE(weighted.set_gains(gains, false));
+  const double u_paper = paper.step(x, reference).input(0);
+  const double u_weighted = weighted.step(x, reference).input(0);
+  // The paper's form: the new Ki on all of e_int. Gain-weighted: I (= Ki e_int, integrated with
+  // the old Ki) plus one interval's increment at the new one (set_gains replaces the last
+  // step's gains, which weight the increment since it).
+  std::printf("Ki 1 -> 0.25: paper's form %.6f -> %.6f, gain-weighted %.6f -> %.6f\n", last, u_paper, last, u_weighted);
+  EXPECT_NEAR(u_paper, kp * e + 0.25 * (integrated + dt * e), 1e-12);
+  EXPECT_NEAR(u_weighted, kp * e + ki * integrated + 0.25 * dt * e, 1e-12);
+  EXPECT_NEAR(weighted.step(x, reference).input(0), kp * e + ki * integrated + 2 * 0.25 * dt * e, 1e-12);
+  // Bumpless back from manual mode with Ki = 0: I takes the manual input (the paper's form
+  // cannot: Ki e_int stays 0 whatever e_int is).
+  gains << kp, 0.0, kd;
+  ASSERT_TRUE(paper.set_gains(gains, false));
+  ASSERT_TRUE(weighted.set_gains(gains, false));
+  for (Controller* c : {&paper, &weighted}) {
+    c->step(x, reference);
+    c->set_manual(Input(-0.35));
+    c->step(x, reference);
+    c->set_automatic();
+  }
+  EXPECT_NEAR(weighted.step(x, reference).input(0), -0.35, 1e-12);
+  EXPECT_NEAR(paper.step(x, reference).input(0), kp * e, 1e-12);  // the bump of the paper's form
+  // Refused where it cannot apply.
+  auto full = weighted_settings;
+  full.gain_structure = pinnpid::GainStructure::kFullMatrix;
+  full.gain_lower.setZero(6);
+  full.gain_upper.setConstant(6, 1.0);
+  full.initial_gains.resize(0);
+  EXPECT_NE(settings_error(model, full).find("integral_form kGainWeighted needs kPerCoordinate"), std::string::npos);
+  auto boxed = weighted_settings;
+  boxed.integral_upper(0) = 1.0;
+  EXPECT_NE(settings_error(model, boxed).find("integral_form kGainWeighted takes no integral box"), std::string::npos);
+  auto unknown = s;
+  unknown.integral_form = static_cast<pinnpid::IntegralForm>(7);
+  EXPECT_NE(settings_error(model, unknown).find("integral_form must be one of"), std::string::npos);
+}
+
 }  // namespace

@@ -25,6 +25,11 @@
 // Back-calculation (AntiWindupStrategy::kBackCalculation, kPerCoordinate only): for input i
 // and its coordinate i, k_j(i) = dT / (T_t Ki_j(i)) (0 where Ki_j(i) = 0), so that
 // Ki_j(i) e_int moves by dT / T_t (u_j(i) - v_j(i)); it depends on the gains through Ki_j.
+// IntegralForm::kGainWeighted (kPerCoordinate only): e_int_i holds the integral term I_i of
+// input i itself, which enters v_j with coefficient 1 instead of Ki_j(i), and its increment
+// is Ki_j(i) times the quadrature q_j(i) above: e_int_{j+1}(i) = e_int_j(i) + Ki_j(i) q_j(i)
+// (+ k_j(i) (u_j(i) - v_j(i)) with k_j = dT / T_t). In the adjoint the quadrature's terms see
+// Ki_j .* gi instead of gi, dC/dKi_j(i) = gi(i) q_j(i), and v_j adds nothing to dC/dKi_j.
 // Cost C = sum_j [dT/2 (e_j'Q e_j + u_j'R u_j + du_j'S du_j) + mu Theta(F_j)] + 1/2 e_T'Q_T e_T
 //          + w sum_{j>=1} ||F_j - F_{j-1}||^2,
 // with du_j = u_j - u_{j-1} (u_{-1} the input applied in the last interval) and
@@ -143,6 +148,7 @@ class HorizonProblem {
     for (InputVector& x : slope_) x.setZero(m());
     for (InputVector& x : rate_slope_) x.setOnes(m());
     for (InputVector& x : back_gain_) x.setZero(m());
+    for (State& x : increment_) x.setZero(n());
   }
 
   // Reads everything it needs from `settings` (sizes must already be validated, set_model()
@@ -181,6 +187,8 @@ class HorizonProblem {
     back_calculation_ = settings.anti_windup && settings.anti_windup_strategy == AntiWindupStrategy::kBackCalculation &&
                         settings.gain_structure == GainStructure::kPerCoordinate;
     tracking_rate_ = back_calculation_ ? settings.dt / settings.tracking_time_constant : Scalar(0);
+    gain_weighted_ = settings.integral_form == IntegralForm::kGainWeighted &&
+                     settings.gain_structure == GainStructure::kPerCoordinate;
     smoothness_ = schedule_ == GainSchedule::kPerStep ? settings.gain_smoothness_weight : Scalar(0);
     gain_centre_.fill(Scalar(0));
     theta_weight_.fill(Scalar(1));
@@ -282,11 +290,16 @@ class HorizonProblem {
     return e;
   }
 
-  // PID output v = F E + u_ff for the gains `gains` (one gain vector) and the error vector E.
+  // PID output v = F E + u_ff for the gains `gains` (one gain vector) and the error vector E
+  // (kGainWeighted: E's integral block is the integral term itself, taken with coefficient 1).
   void pid_output(const Scalar* gains, const ErrorVector& error, InputVector& v) const noexcept {
     v = feedforward_;
-    for (int a = 0; a < gains_; ++a) v(row(a)) += gains[a] * error(col(a));
+    for (int a = 0; a < gains_; ++a) v(row(a)) += (weights_integral(a) ? Scalar(1) : gains[a]) * error(col(a));
   }
+  // Whether gain a is a Ki whose integral term is integrated with it (IntegralForm::kGainWeighted;
+  // kPerCoordinate: the Ki entries are m()..2 m() - 1).
+  bool weights_integral(int a) const noexcept { return gain_weighted_ && a >= m() && a < 2 * m(); }
+  bool gain_weighted() const noexcept { return gain_weighted_; }
 
   ErrorVector initial_error_vector() const noexcept {
     ErrorVector error(3 * n());
@@ -388,11 +401,17 @@ class HorizonProblem {
       } else {
         ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
       }
+      if (gain_weighted_) {
+        // I_i += Ki_i q_i: the quadrature's increment q, weighted by this step's Ki.
+        increment_[s] = ei_[s + 1] - ei_[s];
+        for (int i = 0; i < m(); ++i) ei_[s + 1](i) = ei_[s](i) + gains[m() + i] * increment_[s](i);
+      }
       if (back_calculation_) {
-        // e_int_i += dT / (T_t Ki_i) (u_i - v_i): Ki_i e_int_i tracks the saturated input.
+        // e_int_i += dT / (T_t Ki_i) (u_i - v_i): Ki_i e_int_i tracks the saturated input
+        // (kGainWeighted: I_i += dT / T_t (u_i - v_i)).
         for (int i = 0; i < m(); ++i) {
           const Scalar ki = gains[m() + i];
-          back_gain_[s](i) = ki != Scalar(0) ? tracking_rate_ / ki : Scalar(0);
+          back_gain_[s](i) = gain_weighted_ ? tracking_rate_ : ki != Scalar(0) ? tracking_rate_ / ki : Scalar(0);
           ei_[s + 1](i) += back_gain_[s](i) * (u_[s](i) - v_[s](i));
         }
       }
@@ -479,19 +498,29 @@ class HorizonProblem {
     for (int j = horizon_ - 1; j >= 0; --j) {
       const std::size_t s = static_cast<std::size_t>(j);
       if (integral_clamped_) gi = integral_mask_[s].cwiseProduct(gi);  // onto the unclamped e_int_{j+1}
+      Scalar* grad_gains = gradient + (schedule_ == GainSchedule::kPerStep ? j * gains_ : 0);
+      const Scalar* gains = gains_of(values, j);
+      // dC / d(the quadrature's increment q_j): gi, or Ki_j .* gi where I integrates Ki q.
+      State gq = gi;
+      if (gain_weighted_) {
+        for (int i = 0; i < m(); ++i) {
+          gq(i) = gains[m() + i] * gi(i);
+          grad_gains[m() + i] += gi(i) * increment_[s](i);
+        }
+      }
       const State g_difference = raw_share * inv_dt * gd;  // dC / d(dz(e_{j+1}) - dz(e_j))
       State gy, gxj;
       if (deadband_any_) {
-        gy = gx - mask_[s + 1].cwiseProduct(g_difference) - w_end_ * end_mask_[s].cwiseProduct(gi);
-        gxj = mask_[s].cwiseProduct(g_difference - w_start_ * gi);
+        gy = gx - mask_[s + 1].cwiseProduct(g_difference) - w_end_ * end_mask_[s].cwiseProduct(gq);
+        gxj = mask_[s].cwiseProduct(g_difference - w_start_ * gq);
       } else {
-        gy = gx - g_difference - w_end_ * gi;
-        gxj = g_difference - w_start_ * gi;
+        gy = gx - g_difference - w_end_ * gq;
+        gxj = g_difference - w_start_ * gq;
       }
       InputVector gu = InputVector::Zero(m());
       pull_back(s, dt_, gy, jacobian_end_[s], trace_end_[s], gxj, gu);
       if (simpson) {
-        const State gm = deadband_any_ ? State(-w_mid_ * mid_mask_[s].cwiseProduct(gi)) : State(-w_mid_ * gi);
+        const State gm = deadband_any_ ? State(-w_mid_ * mid_mask_[s].cwiseProduct(gq)) : State(-w_mid_ * gq);
         pull_back(s, Scalar(0.5) * dt_, gm, jacobian_mid_[s], trace_mid_[s], gxj, gu);
       }
       State gij = gi;
@@ -512,18 +541,20 @@ class HorizonProblem {
         gu_next = gu - gv;  // (1 - rs_j) dC/du_j
       }
       gv = slope_[s].cwiseProduct(gv);
-      Scalar* grad_gains = gradient + (schedule_ == GainSchedule::kPerStep ? j * gains_ : 0);
-      const Scalar* gains = gains_of(values, j);
       if (back_calculation_) {
         for (int i = 0; i < m(); ++i) {
           const Scalar k = back_gain_[s](i);
           if (k == Scalar(0)) continue;
           gv(i) -= k * gi(i);
-          grad_gains[m() + i] -= gi(i) * k * (u_[s](i) - v_[s](i)) / gains[m() + i];
+          if (!gain_weighted_) grad_gains[m() + i] -= gi(i) * k * (u_[s](i) - v_[s](i)) / gains[m() + i];
         }
       }
       ErrorVector g_error = ErrorVector::Zero(3 * n());
       for (int a = 0; a < gains_; ++a) {
+        if (weights_integral(a)) {
+          g_error(col(a)) += gv(row(a));  // v_j = ... + I_j: no Ki in v_j
+          continue;
+        }
         grad_gains[a] += gv(row(a)) * error_[s](col(a));
         g_error(col(a)) += gains[a] * gv(row(a));
       }
@@ -628,6 +659,7 @@ class HorizonProblem {
   State integral_lower_;  // the error integral's box (+-inf: none)
   State integral_upper_;
   bool integral_clamped_ = false;
+  bool gain_weighted_ = false;  // IntegralForm::kGainWeighted (kPerCoordinate)
   InputVector rate_limit_;  // r of |u_j - u_{j-1}| <= r (+inf: none)
   InputVector rate_scale_;  // s of the smooth rate clip: saturation_width * r
   bool rate_limited_ = false;
@@ -653,6 +685,7 @@ class HorizonProblem {
   std::array<State, MaxHorizon + 1> mask_{};  // dz'(e_j): 0 inside the band, 1 outside
   std::array<State, MaxHorizon> end_mask_{};  // dz' of the quadrature's r_j - x_{j+1}
   std::array<State, MaxHorizon> mid_mask_{};  // dz' of its midpoint (Simpson)
+  std::array<State, MaxHorizon> increment_{};  // kGainWeighted: the quadrature's q_j, before Ki
   std::array<State, MaxHorizon> integral_mask_{};  // 1 where e_int_{j+1} is inside its box, 0 where clamped
   std::array<ErrorVector, MaxHorizon> error_{};
   std::array<InputVector, MaxHorizon> v_{};
