@@ -28,12 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from control_bars import parse_value  # noqa: E402  (the tool beside this one)
-
-try:
-    import pinnpid
-except ImportError as error:  # pragma: no cover - the message is the point
-    sys.exit(f"seed_spread.py needs the pinnpid module (tools/setup.sh builds it): {error}")
+from control_bars import parse_value, pinnpid  # noqa: E402  (the tool beside this one; it checks the import)
 
 
 @dataclass(frozen=True)

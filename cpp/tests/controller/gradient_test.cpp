@@ -107,6 +107,21 @@ double gradient_error(Controller& controller, const State& x, const Reference& r
   return worst / scale;
 }
 
+// The gradient check of `controller` at `parameters` (its relative error and the largest
+// |dC/dF|) and its cost beside `other`'s at the same gains (a setting in the rollout changes it).
+struct CostComparison {
+  double error = 0.0, scale = 0.0, with = 0.0, without = 0.0;
+};
+template <class Controller, class Other, class State, class Reference>
+CostComparison compare_costs(Controller& controller, Other& other, const State& x, const Reference& reference,
+                             const std::vector<double>& parameters) {
+  CostComparison c;
+  c.error = gradient_error(controller, x, reference, parameters, 1.0, &c.scale);
+  c.with = controller.cost(x, reference, parameters.data());
+  c.without = other.cost(x, reference, parameters.data());
+  return c;
+}
+
 // Whether the last evaluated rollout has an input within 2 % of a bound (saturated).
 template <class Controller>
 bool rollout_saturates(const Controller& controller, double bound) {
@@ -445,16 +460,13 @@ TEST(PidBlockGradient, BackCalculationAntiWindupMatchesCentralDifferences) {
       const Eigen::Vector4d reference(0.0, 0.0, 0.0, 0.0);
       std::mt19937 rng(9);
       const std::vector<double> parameters = random_parameters(controller, rng, 0.2, {1.5, 1.5, 1.5, 1.5, 0.3, 0.3});
-      double scale = 0.0;
-      const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
-      const double with = controller.cost(x, reference, parameters.data());
+      const CostComparison c = compare_costs(controller, conditional, x, reference, parameters);
       EXPECT_TRUE(rollout_saturates(controller, 0.48));
-      const double without = conditional.cost(x, reference, parameters.data());
       std::printf("[ schedule %d quadrature %d ] back-calculation: relative gradient error %.2e (max |dC/dF| %.3g), "
                   "cost %.6g (free integral %.6g)\n",
-                  static_cast<int>(schedule), static_cast<int>(quadrature), error, scale, with, without);
-      EXPECT_LE(error, 1e-6);
-      EXPECT_GT(std::fabs(with - without), 1e-3 * std::fabs(without));  // it is in the rollout
+                  static_cast<int>(schedule), static_cast<int>(quadrature), c.error, c.scale, c.with, c.without);
+      EXPECT_LE(c.error, 1e-6);
+      EXPECT_GT(std::fabs(c.with - c.without), 1e-3 * std::fabs(c.without));  // it is in the rollout
     }
   }
 }
@@ -497,19 +509,16 @@ TEST(PidBlockGradient, GainWeightedIntegralMatchesCentralDifferences) {
         ASSERT_GT(controller.integral_error().head<2>().cwiseAbs().minCoeff(), 1e-2);
         std::mt19937 rng(17);
         const std::vector<double> parameters = random_parameters(controller, rng, 0.2, {1.5, 1.5, 1.5, 1.5, 0.3, 0.3});
-        double scale = 0.0;
-        const double error = gradient_error(controller, x, reference, parameters, 1.0, &scale);
-        const double with = controller.cost(x, reference, parameters.data());
+        const CostComparison c = compare_costs(controller, paper, x, reference, parameters);
         EXPECT_TRUE(rollout_saturates(controller, 0.48));
-        const double without = paper.cost(x, reference, parameters.data());
         std::printf("[ schedule %d quadrature %d back-calculation %d ] gain-weighted integral: relative gradient "
                     "error %.2e (max |dC/dF| %.3g), cost %.6g (error integral %.6g)\n",
-                    static_cast<int>(schedule), static_cast<int>(quadrature), back_calculation ? 1 : 0, error, scale,
-                    with, without);
-        EXPECT_LE(error, 1e-6);
+                    static_cast<int>(schedule), static_cast<int>(quadrature), back_calculation ? 1 : 0, c.error,
+                    c.scale, c.with, c.without);
+        EXPECT_LE(c.error, 1e-6);
         // The saturated inputs dominate the cost (measured: 6e-5 to 8e-3 of it differs), far
         // above the cost's rounding (1e-13 of it).
-        EXPECT_GT(std::fabs(with - without), 1e-5 * std::fabs(without));
+        EXPECT_GT(std::fabs(c.with - c.without), 1e-5 * std::fabs(c.without));
       }
     }
   }

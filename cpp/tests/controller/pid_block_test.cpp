@@ -174,6 +174,15 @@ TEST(PidBlock, AngleWrapAroundTurnsTheShortWayRound) {
 }
 
 
+// `s` with the general 1 x 6 gain matrix (box [0, 1], no initial gains).
+Controller::Settings with_full_matrix(Controller::Settings s) {
+  s.gain_structure = pinnpid::GainStructure::kFullMatrix;
+  s.gain_lower.setZero(6);
+  s.gain_upper.setConstant(6, 1.0);
+  s.initial_gains.resize(0);
+  return s;
+}
+
 // The settings error of `s` (empty when it is accepted).
 std::string settings_error(const pinnpid::PinnModel<Net>& model, const Controller::Settings& s) {
   try {
@@ -211,11 +220,7 @@ TEST(PidBlock, BackCalculationTracksTheSaturatedInput) {
               controller.integral_error()(0), settled);
   EXPECT_NEAR(controller.integral_error()(0), settled, 1e-9);
   // Refused where it cannot apply, and T_t must be positive.
-  auto full = s;
-  full.gain_structure = pinnpid::GainStructure::kFullMatrix;
-  full.gain_lower.setZero(6);
-  full.gain_upper.setConstant(6, 1.0);
-  full.initial_gains.resize(0);
+  auto full = with_full_matrix(s);
   EXPECT_NE(settings_error(model, full).find("kBackCalculation needs kPerCoordinate"), std::string::npos);
   full.anti_windup = false;  // off: nothing to refuse
   EXPECT_EQ(settings_error(model, full), "");
@@ -395,12 +400,8 @@ TEST(PidBlock, GainWeightedIntegralKeepsItsTermAcrossAGainChange) {
   EXPECT_NEAR(weighted.step(x, reference).input(0), -0.35, 1e-12);
   EXPECT_NEAR(paper.step(x, reference).input(0), kp * e, 1e-12);  // the bump of the paper's form
   // Refused where it cannot apply.
-  auto full = weighted_settings;
-  full.gain_structure = pinnpid::GainStructure::kFullMatrix;
-  full.gain_lower.setZero(6);
-  full.gain_upper.setConstant(6, 1.0);
-  full.initial_gains.resize(0);
-  EXPECT_NE(settings_error(model, full).find("integral_form kGainWeighted needs kPerCoordinate"), std::string::npos);
+  const std::string full = settings_error(model, with_full_matrix(weighted_settings));
+  EXPECT_NE(full.find("integral_form kGainWeighted needs kPerCoordinate"), std::string::npos);
   auto boxed = weighted_settings;
   boxed.integral_upper(0) = 1.0;
   EXPECT_NE(settings_error(model, boxed).find("integral_form kGainWeighted takes no integral box"), std::string::npos);
