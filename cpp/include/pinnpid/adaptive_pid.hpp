@@ -573,17 +573,16 @@ class AdaptivePid {
     const bool back_calculation =
         settings_.anti_windup && settings_.anti_windup_strategy == AntiWindupStrategy::kBackCalculation;
     const bool conditional = settings_.anti_windup && !back_calculation;
-    const bool gain_weighted = problem_.gain_weighted();
     State integral = integral_;
     for (int l = 0; l < state_size(); ++l) {
       // kGainWeighted: I_l integrates Ki_l times the increment, with the gains of the last step.
-      const Scalar weight = gain_weighted && l < input_size() ? last_good_gains_(input_size() + l) : Scalar(1);
+      const Scalar weight = problem_.gain_weighted() && l < input_size() ? last_good_gains_(input_size() + l) : Scalar(1);
       if (!(conditional && winds_up(l, increment(l)))) integral(l) += weight * increment(l);
       if (back_calculation && l < input_size()) {
         // Ki_l e_int_l += span / T_t (u_l - v_l) with the last step's input u (as applied,
         // held over the span), its PID output v and its gains (kPerCoordinate: e_int_l feeds
         // input l alone); skipped where Ki_l == 0. kGainWeighted: I_l += span / T_t (u_l - v_l).
-        const Scalar ki = gain_weighted ? Scalar(1) : last_good_gains_(input_size() + l);
+        const Scalar ki = input_per_integral(l);
         if (ki != Scalar(0)) {
           integral(l) += span / settings_.tracking_time_constant * (input_previous_(l) - output_previous_(l)) / ki;
         }
@@ -906,6 +905,12 @@ class AdaptivePid {
     apply(out, output);
   }
 
+  // The input that one unit of coordinate i's integral state gives with the last good gains
+  // (kPerCoordinate): Ki_i for the error integral, 1 for the gain-weighted integral term.
+  Scalar input_per_integral(int i) const noexcept {
+    return problem_.gain_weighted() ? Scalar(1) : last_good_gains_(input_size() + i);
+  }
+
   // Bumpless transfer (manual mode, the fallback gains): the error integral of each coordinate
   // i with Ki_i != 0 such that the PID law with the last good gains gives `input`
   // (kPerCoordinate only; clipped to the integral's bounds). kGainWeighted: the integral term
@@ -915,7 +920,7 @@ class AdaptivePid {
     InputVector output;
     problem_.pid_output(last_good_gains_.data(), problem_.initial_error_vector(), output);
     for (int i = 0; i < input_size(); ++i) {
-      const Scalar ki = problem_.gain_weighted() ? Scalar(1) : last_good_gains_(input_size() + i);
+      const Scalar ki = input_per_integral(i);
       if (!(std::fabs(ki) > Scalar(0))) continue;
       Scalar& integral = problem_.initial_integral()(i);
       integral = detail::safe_clip(integral + (input(i) - output(i)) / ki, settings_.integral_lower(i),

@@ -389,9 +389,6 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.estimator_bias_from_measurements = py::cast<bool>(value);
     } else if (key == "model_distrust") {
       options.estimator_model_distrust_share = py::cast<double>(value);
-      if (!(options.estimator_model_distrust_share >= 0.0 && options.estimator_model_distrust_share < 1.0)) {
-        throw py::value_error("run_scenario: model_distrust must lie in [0, 1)");
-      }
     } else if (key == "bias_clip") {
       options.estimator_bias_clipped = py::cast<bool>(value);
     } else if (key == "bias_jump_needs_flag") {

@@ -655,6 +655,10 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   if (options.preset != "paper" && options.preset != "offset-free") {
     throw std::invalid_argument("unknown preset '" + options.preset + "' (paper, offset-free)");
   }
+  // Checked for every controller (the fixed PIDs and the MPCs ignore it), before any is built.
+  if (!(options.estimator_model_distrust_share >= 0.0 && options.estimator_model_distrust_share < 1.0)) {
+    throw std::invalid_argument("model_distrust must lie in [0, 1)");
+  }
   if (options.preset == "paper" || options.controller != "adaptive") return options;
   if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
   // 10 steps instead of the scenario's 20: more bars met at 100 deterministic iterations (with

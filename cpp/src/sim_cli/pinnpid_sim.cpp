@@ -171,12 +171,7 @@ int main(int argc, char** argv) {
       else if (flag == "--bias-clip") options.estimator_bias_clipped = true;
       else if (flag == "--no-bias-clip") options.estimator_bias_clipped = false;
       else if (flag == "--bias-jump-needs-flag") options.estimator_bias_jump_needs_flag = true;
-      else if (flag == "--model-distrust") {
-        options.estimator_model_distrust_share = parse_double(flag, value());
-        if (!(options.estimator_model_distrust_share >= 0.0 && options.estimator_model_distrust_share < 1.0)) {
-          throw std::invalid_argument("--model-distrust must lie in [0, 1)");
-        }
-      }
+      else if (flag == "--model-distrust") options.estimator_model_distrust_share = parse_double(flag, value());
       else if (flag == "--bias-jump") {
         options.estimator_model_bias_jump = parse_double(flag, value());
         if (!(options.estimator_model_bias_jump > 0.0)) throw std::invalid_argument("--bias-jump must be positive");

@@ -402,7 +402,8 @@ class HorizonProblem {
         ei_[s + 1] = ei_[s] + dt_ * reference_.col(j) - quadrature_sum;
       }
       if (gain_weighted_) {
-        // I_i += Ki_i q_i: the quadrature's increment q, weighted by this step's Ki.
+        // I_i += Ki_i q_i: the quadrature's increment q, weighted by this step's Ki (q taken
+        // back out of the sum above, which stays the error integral's bit for bit).
         increment_[s] = ei_[s + 1] - ei_[s];
         for (int i = 0; i < m(); ++i) ei_[s + 1](i) = ei_[s](i) + gains[m() + i] * increment_[s](i);
       }

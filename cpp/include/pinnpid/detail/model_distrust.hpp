@@ -15,15 +15,14 @@ class ModelDistrust {
     distrusted_ = false;
   }
 
-  // One step's flag; returns whether the model is distrusted from this step on.
-  bool update(bool flagged, Scalar share, int steps) noexcept {
+  // One step's flag; distrusted() then says whether the model is distrusted from this step on.
+  void update(bool flagged, Scalar share, int steps) noexcept {
     share_ += (Scalar(flagged ? 1 : 0) - share_) / Scalar(steps);
     if (share_ > share) {
       distrusted_ = true;
     } else if (share_ < Scalar(0.5) * share) {
       distrusted_ = false;
     }
-    return distrusted_;
   }
 
   bool distrusted() const noexcept { return distrusted_; }
