@@ -220,6 +220,13 @@ def test_run_scenario_takes_the_terms_beyond_the_paper_and_the_fixed_gains() -> 
                   {"terminal_weight": 20.0}, {"input_weight": 10.0}, {"error_weight": 3.0}, {"mu_scale": "box"}, {"setpoint_weights": (1, 0)},
                   {"setpoint_weights": (0.5, 1)}):
         assert not np.array_equal(plain["input"], pinnpid.run_scenario("msd-servo", "adaptive", **base, **extra)["input"])
+    # Ki centred on 0 instead of the fixed PID's 1.0: another optimum.
+    assert not np.array_equal(pinnpid.run_scenario("msd-servo", "adaptive", **base, gain_centre="fixed")["input"],
+                              pinnpid.run_scenario("msd-servo", "adaptive", **base, gain_centre="fixed-pd")["input"])
+    integral_free = pinnpid.AdaptivePid(MSD, {"gain_lower": [0, 0, 0], "gain_upper": [5, 5, 5], "deterministic": True,
+                                              "max_iterations": 3,
+                                              "gain_regularization": "towards_initial_proportional_derivative"})
+    assert integral_free.step(np.array([0.1, 0.0]), np.array([0.3, 0.0]))["status"] == "iteration_limit"
     assert plain["metrics"]["settings"]["learning_rate"] == "0.010000"  # Adam's, the paper's
     assert plain["metrics"]["settings"]["adam_moments"] == "reset"  # every step, the paper's m = v = 0
     clipped = pinnpid.run_scenario("msd-servo", "adaptive", estimator=(1, 0, 0.3), bias_clip=True, **base)

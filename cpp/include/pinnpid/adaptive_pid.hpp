@@ -126,8 +126,13 @@ class AdaptivePid {
     if (error_ && !sized(settings_, problem_.n(), problem_.m())) settings_ = Settings(problem_.n(), problem_.m());
     if (!error_) {
       problem_.configure(settings_, constraint);
-      if (settings_.gain_regularization == GainRegularization::kTowardsInitialGains) {
-        for (int a = 0; a < gain_count(); ++a) problem_.gain_centre()[a] = initial_gain(a);
+      if (settings_.gain_regularization == GainRegularization::kTowardsInitialGains ||
+          settings_.gain_regularization == GainRegularization::kTowardsInitialProportionalDerivative) {
+        const bool integral_free =
+            settings_.gain_regularization == GainRegularization::kTowardsInitialProportionalDerivative;
+        for (int a = 0; a < gain_count(); ++a) {
+          problem_.gain_centre()[a] = integral_free && problem_.integral_gain(a) ? Scalar(0) : initial_gain(a);
+        }
       }
     }
     if constexpr (detail::has_constraint_problem<Constraint>::value) {
@@ -430,9 +435,11 @@ class AdaptivePid {
     }
     if (s.gain_regularization != GainRegularization::kTowardsZero &&
         s.gain_regularization != GainRegularization::kTowardsInitialGains &&
-        s.gain_regularization != GainRegularization::kTowardsLastGains) {
+        s.gain_regularization != GainRegularization::kTowardsLastGains &&
+        s.gain_regularization != GainRegularization::kTowardsInitialProportionalDerivative) {
       return "gain_regularization must be one of the GainRegularization values";
     }
+
     if (s.saturation == InputSaturation::kSmooth && !(s.saturation_width > Scalar(0))) {
       return "saturation_width must be positive for kSmooth";
     }

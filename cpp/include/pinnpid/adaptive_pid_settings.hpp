@@ -81,6 +81,12 @@ enum class GainRegularization : int {
   kTowardsZero = 0,          // F_c = 0: the paper's ||F||^2
   kTowardsInitialGains = 1,  // F_c = initial_gains (or the centre of the gain box)
   kTowardsLastGains = 2,     // F_c = the gains applied in the last good step
+  // F_c = initial_gains, but 0 for every gain on an error integral (Ki). With the error
+  // integral e_int and gains re-optimised each step, the input at rest is Ki e_int: a centre
+  // Ki_c != 0 makes the optimiser want e_int = u_rest / Ki_c, which the error must integrate
+  // up to, while Ki_c = 0 lets any e_int carry the rest input (Ki = u_rest / e_int, its pull
+  // 2 mu Ki shrinking as e_int grows), so the offset goes as fast as with Theta towards 0.
+  kTowardsInitialProportionalDerivative = 3,
 };
 
 // Anti-windup strategy of the error integral (with anti_windup on).

@@ -193,7 +193,9 @@ class ControllerImpl final : public ControllerHandle {
       s.gain_regularization = enum_from<GainRegularization>(
           v, key, {{"towards_zero", GainRegularization::kTowardsZero},
                    {"towards_initial_gains", GainRegularization::kTowardsInitialGains},
-                   {"towards_last_gains", GainRegularization::kTowardsLastGains}});
+                   {"towards_last_gains", GainRegularization::kTowardsLastGains},
+                   {"towards_initial_proportional_derivative",
+                    GainRegularization::kTowardsInitialProportionalDerivative}});
     }
     else if (key == "gain_structure") {
       s.gain_structure = enum_from<GainStructure>(v, key, {{"per_coordinate", GainStructure::kPerCoordinate},

@@ -71,7 +71,11 @@ GainRegularization parse_gain_centre(const std::string& name) {
   if (name == "zero") return GainRegularization::kTowardsZero;
   if (name == "initial" || name == "fixed" || name == "tuned") return GainRegularization::kTowardsInitialGains;
   if (name == "last") return GainRegularization::kTowardsLastGains;
-  throw std::invalid_argument("unknown gain centre '" + name + "' (zero, initial, fixed, tuned, last)");
+  if (name == "initial-pd" || name == "fixed-pd" || name == "tuned-pd") {
+    return GainRegularization::kTowardsInitialProportionalDerivative;
+  }
+  throw std::invalid_argument("unknown gain centre '" + name +
+                              "' (zero, initial, fixed, tuned, last, initial-pd, fixed-pd, tuned-pd)");
 }
 IntegralForm parse_integral_form(const std::string& name) {
   if (name == "error") return IntegralForm::kErrorIntegral;
@@ -128,9 +132,12 @@ class AdaptiveLoop : public LoopController {
     s.input_box.upper = sc.input_upper;
     s.gain_lower = sc.gain_lower;
     s.gain_upper = sc.gain_upper;
-    // --gain-centre fixed (tuned): start from, and regularise towards, the fixed (tuned) PID's gains.
-    const bool centred = options.gain_centre == "fixed" || options.gain_centre == "tuned";
-    const bool tuned = options.controller == "tuned" || (!fixed && options.gain_centre == "tuned");
+    // --gain-centre fixed (tuned): start from, and regularise towards, the fixed (tuned) PID's
+    // gains; fixed-pd (tuned-pd) towards their Kp and Kd, Ki towards 0.
+    const bool centred = options.gain_centre == "fixed" || options.gain_centre == "tuned" ||
+                         options.gain_centre == "fixed-pd" || options.gain_centre == "tuned-pd";
+    const bool tuned = options.controller == "tuned" ||
+                       (!fixed && (options.gain_centre == "tuned" || options.gain_centre == "tuned-pd"));
     const Eigen::VectorXd& fixed_gains = tuned ? sc.tuned_gains : (options.gains.size() ? options.gains : sc.fixed_gains);
     if (fixed_gains.size() != sc.fixed_gains.size()) {
       throw std::invalid_argument(tuned

@@ -395,6 +395,50 @@ TEST(BarrierGradient, RhoScalesTheBarrierTerm) {
   EXPECT_NEAR(with.cost(x, reference, near_edge, nullptr, rho), expected, 1e-9 * std::fabs(expected));
 }
 
+// Theta towards the initial gains' Kp and Kd (Ki towards 0): at F = the initial gains the cost
+// exceeds that of Theta towards the initial gains by mu H sum over the Ki of w Ki^2 and by
+// nothing else, for the per-coordinate gains and for the full matrix (whose Ki are the e_int
+// columns of each row).
+TEST(GainRegularizationCentre, IntegralFreeCentreLeavesOnlyTheKiTerms) {
+  static const auto model = pinnpid_test::load_manipulator<double>();
+  for (auto structure : {pinnpid::GainStructure::kPerCoordinate, pinnpid::GainStructure::kFullMatrix}) {
+    auto settings = pinnpid_test::manipulator_settings(model);
+    settings.gain_structure = structure;
+    settings.deterministic = true;
+    settings.gain_schedule = GainSchedule::kHeld;
+    const int p = structure == pinnpid::GainStructure::kFullMatrix ? 24 : 6;
+    settings.gain_lower.setConstant(p, -2.0);
+    settings.gain_upper.setConstant(p, 2.0);
+    settings.gain_regularization_scale = Eigen::VectorXd::LinSpaced(p, 0.5, 2.0);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> unit(-1.0, 1.0);
+    settings.initial_gains.resize(p);
+    for (int a = 0; a < p; ++a) settings.initial_gains(a) = unit(rng);
+    auto integral_free = settings;
+    settings.gain_regularization = pinnpid::GainRegularization::kTowardsInitialGains;
+    integral_free.gain_regularization = pinnpid::GainRegularization::kTowardsInitialProportionalDerivative;
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>> anchored(model.net, settings);
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>> free(model.net, integral_free);
+    ASSERT_EQ(free.settings_error(), nullptr);
+    const Eigen::Vector4d x(-1.0, 0.8, 0.3, -0.2);
+    const Eigen::Vector4d reference(0.2, 0.0, 0.0, 0.0);
+    double ki_terms = 0.0;
+    for (int a = 0; a < p; ++a) {
+      const bool integral = structure == pinnpid::GainStructure::kFullMatrix ? a % 12 >= 4 && a % 12 < 8
+                                                                           : a >= 2 && a < 4;
+      const double scale = settings.gain_regularization_scale(a);
+      if (integral) ki_terms += std::pow(settings.initial_gains(a) / scale, 2);
+    }
+    ASSERT_GT(ki_terms, 0.1);
+    const double* gains = settings.initial_gains.data();
+    const double expected = anchored.cost(x, reference, gains) +
+                            settings.regularization_weight * settings.horizon * ki_terms;
+    ASSERT_GT(expected - anchored.cost(x, reference, gains), 1e-6 * std::fabs(expected));  // the Ki terms matter
+    EXPECT_NEAR(free.cost(x, reference, gains), expected, 1e-12 * std::fabs(expected))
+        << "structure " << static_cast<int>(structure);
+  }
+}
+
 }  // namespace
 
 namespace {

@@ -300,6 +300,8 @@ class HorizonProblem {
   // kPerCoordinate: the Ki entries are m()..2 m() - 1).
   bool weights_integral(int a) const noexcept { return gain_weighted_ && a >= m() && a < 2 * m(); }
   bool gain_weighted() const noexcept { return gain_weighted_; }
+  // Whether gain a multiplies an error integral (a Ki of kPerCoordinate, an e_int column of F).
+  bool integral_gain(int a) const noexcept { return col(a) >= n() && col(a) < 2 * n(); }
 
   ErrorVector initial_error_vector() const noexcept {
     ErrorVector error(3 * n());
