@@ -50,9 +50,11 @@ MISSED = {
     # IAE 0.983 (1.064-1.086 with e'Q e), joint 2's input TV 0.900 (1.21-1.23), joint 2's late
     # error 0.094 (0.45-0.95), both settlings 0.833.
     "manipulator-regulation from [1, -1, 0, 0]": {},
-    # IAE 0.983 on all three (1.033); joint 2 settles two steps late (4.6 s against 4.2 s); input
-    # TV 1.565, 1.563, 1.563 (2.60-2.69).
-    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"settling x1 seg 0": 1.15, "input TV u1": 1.6},
+    # IAE 0.983 on all three (1.033); input TV 1.565, 1.563, 1.563 (2.60-2.69). Joint 2 settles
+    # at 5.0 s, as joint 1 arrives at full torque, against 1.2 x the exact-model MPC's 5.0 s
+    # (0.833; the fixed PID's 17.8 s), since the 2 % band is that of the run's own step, 0.01
+    # rad (stop 40; the registered x0's 0.03 before: 4.6 s against 4.2, on all three builds).
+    "manipulator-regulation from [2.5, 0.5, 0, 0]": {"input TV u1": 1.6},
     # Joint 2's settling after the last step 0.8 s on all three against 1.2 x the MPC's 0.96,
     # 0.96, 0.72 s (the MPC's moves with rounding); its input TV 1.769 on all three (1.72-2.03).
     "manipulator-servo": {"settling x1 seg 4": 1.4, "input TV u1": 1.8},

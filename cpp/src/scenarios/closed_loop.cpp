@@ -504,7 +504,8 @@ RunMetrics compute_metrics(const Scenario& sc, const std::vector<TrajectoryRow>&
       const double t0 = starts[s];
       const double t1 = s + 1 < starts.size() ? starts[s + 1] : sc.duration;
       const Eigen::VectorXd target = sc.reference_at(t0);
-      const Eigen::VectorXd before = s == 0 ? Eigen::VectorXd(sc.x0) : sc.reference_at(starts[s - 1]);
+      const Eigen::VectorXd before =
+          s > 0 ? sc.reference_at(starts[s - 1]) : (rows.empty() ? Eigen::VectorXd(sc.x0) : rows.front().x);
       double largest = 0.0;
       for (int other : sc.controlled) largest = std::max(largest, std::fabs(target(other) - before(other)));
       const double size = target(c) - before(c);

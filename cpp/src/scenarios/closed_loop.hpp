@@ -257,6 +257,9 @@ RunResult run_scenario(const Scenario& scenario, const RunOptions& options);
 // `what` otherwise.
 void set_estimator_gains(RunOptions& options, const std::vector<double>& gains, const std::string& what);
 
+// The run's metrics. The first segment's step (its 2 % settling band, its overshoot) is taken
+// from the run's initial state, rows.front().x, which differs from scenario.x0 for a run from
+// another initial state (RunOptions::x0).
 RunMetrics compute_metrics(const Scenario& scenario, const std::vector<TrajectoryRow>& rows);
 
 // The q-quantile (0..1) of `values` as the metrics take it: the sorted value at floor(q (n - 1));

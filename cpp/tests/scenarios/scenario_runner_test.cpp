@@ -71,6 +71,29 @@ TEST(ScenarioMetrics, SettlingOvershootAndIntegralsOfAKnownTrajectory) {
   EXPECT_NEAR(m.status_share.at("converged"), 1.0, 1e-12);
 }
 
+// A run from another initial state than the scenario's (RunOptions::x0): the first segment's
+// step is the run's, -0.5 -> 0 (band 0.01), not the registered x0's -1 -> 0 (band 0.02).
+TEST(ScenarioMetrics, FirstStepIsTakenFromTheRunsInitialState) {
+  Scenario sc = find_scenario("msd-servo");
+  sc.duration = 2.0;
+  sc.reference = {{0.0, vec2(0.0, 0.0)}};
+  sc.x0 = vec2(-1.0, 0.0);
+  // x(t): -0.5 until 0.4 s, then 0.015 above the reference until 1.0 s, then 0.
+  std::vector<TrajectoryRow> rows;
+  for (int k = 0; k <= 10; ++k) {
+    TrajectoryRow row;
+    row.t = 0.2 * k;
+    row.x = vec2(row.t < 0.4 - 1e-9 ? -0.5 : (row.t < 1.0 - 1e-9 ? 0.015 : 0.0), 0.0);
+    row.reference = sc.reference_at(row.t);
+    row.input = Eigen::VectorXd::Zero(1);
+    row.status = "converged";
+    rows.push_back(row);
+  }
+  const CoordinateMetrics c = compute_metrics(sc, rows).coordinates.at(0);
+  EXPECT_NEAR(c.settling_time.at(0), 1.0, 1e-12);  // 0.4 s with the registered x0's band
+  EXPECT_NEAR(c.overshoot.at(0), 0.015 / 0.5, 1e-12);
+}
+
 TEST(FrozenLoopAnalysis, MatchesBruteForceAndRouthHurwitz) {
   const double M = 1.0, D = 0.5, K = 1.0;
   for (const auto& g : {std::array<double, 3>{1.2, 1.0, 1.2}, std::array<double, 3>{0.5, 2.0, 0.1},
