@@ -78,8 +78,11 @@ TIMED_MISSED = {
         # The manipulator's nine runs (stop 34; docstring): joint 2's settling 0.85 x its bound
         # in eight runs, 0.30 in the one at 40 ms; IAE 0.982-0.984.
         "manipulator-regulation": {"settling x1 seg 0": 1.45},
-        # Joint 2's settling 1.048 (nine runs: 4.4 s against 1.2 x the MPC's 3.5 s); its input TV
-        # 0.54-0.59 at 20 and 40 ms, 1.10 and 1.97 at 10 ms, 2.00 without ISA flags.
+        # Joint 2's settling 1.048 in stop 34's nine runs (4.4 s against 1.2 x the MPC's 3.5 s,
+        # with the registered x0's 2 % band, 0.03 rad); with the run's own, 0.01 rad, 0.942 in
+        # stop 40's two table runs (5.2 s against 1.2 x the MPC's 4.6 s), kept at stop 34's
+        # allowance: no run at 10 ms or without ISA flags measured it yet. Its input TV 0.54-0.59
+        # at 20 and 40 ms, 1.10 and 1.97 at 10 ms, 2.00 without ISA flags.
         "manipulator-regulation from [2.5, 0.5, 0, 0]": {"settling x1 seg 0": 1.1, "input TV u1": 3.5},
         # Joint 2's input TV 1.57-1.65; its first settling 0.85 x (0.30 at 40 ms), its last 0 (in
         # the band throughout) and 0.83 x without ISA flags; IAE 0.894-0.895.
