@@ -439,7 +439,6 @@ class AdaptivePid {
         s.gain_regularization != GainRegularization::kTowardsInitialProportionalDerivative) {
       return "gain_regularization must be one of the GainRegularization values";
     }
-
     if (s.saturation == InputSaturation::kSmooth && !(s.saturation_width > Scalar(0))) {
       return "saturation_width must be positive for kSmooth";
     }

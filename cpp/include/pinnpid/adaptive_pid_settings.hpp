@@ -85,7 +85,8 @@ enum class GainRegularization : int {
   // integral e_int and gains re-optimised each step, the input at rest is Ki e_int: a centre
   // Ki_c != 0 makes the optimiser want e_int = u_rest / Ki_c, which the error must integrate
   // up to, while Ki_c = 0 lets any e_int carry the rest input (Ki = u_rest / e_int, its pull
-  // 2 mu Ki shrinking as e_int grows), so the offset goes as fast as with Theta towards 0.
+  // 2 mu Ki shrinking as e_int grows). Measured in docs/results.md (stop 40): it keeps the
+  // MSD's late errors that a Ki centre costs, and costs the two tanks theirs.
   kTowardsInitialProportionalDerivative = 3,
 };
 

@@ -418,8 +418,8 @@ TEST(GainRegularizationCentre, IntegralFreeCentreLeavesOnlyTheKiTerms) {
     settings.gain_regularization = pinnpid::GainRegularization::kTowardsInitialGains;
     integral_free.gain_regularization = pinnpid::GainRegularization::kTowardsInitialProportionalDerivative;
     pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>> anchored(model.net, settings);
-    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>> free(model.net, integral_free);
-    ASSERT_EQ(free.settings_error(), nullptr);
+    pinnpid::AdaptivePid<pinnpid_test::ManipulatorNet<double>> pd_centred(model.net, integral_free);
+    ASSERT_EQ(pd_centred.settings_error(), nullptr);
     const Eigen::Vector4d x(-1.0, 0.8, 0.3, -0.2);
     const Eigen::Vector4d reference(0.2, 0.0, 0.0, 0.0);
     double ki_terms = 0.0;
@@ -434,7 +434,7 @@ TEST(GainRegularizationCentre, IntegralFreeCentreLeavesOnlyTheKiTerms) {
     const double expected = anchored.cost(x, reference, gains) +
                             settings.regularization_weight * settings.horizon * ki_terms;
     ASSERT_GT(expected - anchored.cost(x, reference, gains), 1e-6 * std::fabs(expected));  // the Ki terms matter
-    EXPECT_NEAR(free.cost(x, reference, gains), expected, 1e-12 * std::fabs(expected))
+    EXPECT_NEAR(pd_centred.cost(x, reference, gains), expected, 1e-12 * std::fabs(expected))
         << "structure " << static_cast<int>(structure);
   }
 }
