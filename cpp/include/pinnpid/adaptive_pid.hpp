@@ -997,9 +997,9 @@ class AdaptivePid {
   }
 
   // Records a duration, and the interference reserve: the largest recent excess of a duration
-  // over its median (an interrupt or timer tick landing in it; on this project's test machine,
-  // 20-80 us every 4 ms). A multiplicative margin cannot cover such an additive delay when an
-  // iteration takes only ~30 us. The reserve is forgotten linearly, by 1/128 of the measured
+  // over its median (an interrupt or timer tick landing in it; measured sizes in
+  // docs/cpp-api.md). A multiplicative margin cannot cover such an additive delay when an
+  // iteration is short beside it. The reserve is forgotten linearly, by 1/128 of the measured
   // time, so that it spans several tick periods; it is capped at the typical iteration plus
   // final evaluation where it is used, so that one preempted iteration can cost a few later
   // iterations but never starve the optimiser.

@@ -148,8 +148,8 @@ void compute_plain_jacobian_reverse(const Net& net, Workspace& ws) noexcept {
 // a <- W_l^T (a .* (1 - h_l^2)) down the layers, gz = (W_0 diag(input_scale))^T a, plus the
 // output form's terms. MaxWidth and MaxOut bound the widths (stack scratch). For runtime
 // widths (CapacityMlp): the fixed-size Mlp keeps its own, whose fixed-size coefficient-wise
-// products are faster at its sizes (measured: float step() with 100 iterations 2.7 ms there,
-// 3.2-4.1 ms through this one; pinnpid-bench), and equal to rounding.
+// products are faster at its sizes (the ratio and its command: docs/cpp-api.md, "Speed"), and
+// equal to rounding.
 template <int MaxWidth, int MaxOut, typename Net, typename Scalar>
 void vector_jacobian_product(const Net& net, const Scalar* z, const Scalar* activations, Eigen::Index stride,
                              const Scalar* plain, const Scalar* gy, Scalar* gz) noexcept {

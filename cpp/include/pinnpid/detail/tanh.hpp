@@ -1,6 +1,6 @@
 // In-place tanh over an MLP layer. Eigen 3.4 vectorises tanh for float only; for double it
-// calls std::tanh per entry, which made the four 64-wide tanh layers of the 7-64x4-4 net cost
-// ~4 us, as much as all its matrix products. The double version here is Cephes' tanh
+// calls std::tanh per entry, scalar, which made the 7-64x4-4 net's four tanh layers cost about
+// as much as all its matrix products. The double version here is Cephes' tanh
 // (rational approximation below |x| = 0.625, 1 - 2 / (exp(2|x|) + 1) above) on Eigen's
 // vectorised exp: measured <= 1.4 ulp over [-30, 30] against long-double tanh (glibc's
 // std::tanh: 2.1 ulp on the same points), NaN in -> NaN out, +-inf -> +-1, tanh(+-0) = +-0.
