@@ -9,6 +9,8 @@
 #include <optional>
 #include <random>
 #include <stdexcept>
+#include <string>
+#include <utility>
 
 #include <time.h>
 
@@ -67,15 +69,31 @@ DerivativeSignal parse_derivative(const std::string& name) {
   if (name == "velocity-error") return DerivativeSignal::kVelocityError;
   throw std::invalid_argument("unknown derivative signal '" + name + "' (error-difference, velocity-error)");
 }
-GainRegularization parse_gain_centre(const std::string& name) {
-  if (name == "zero") return GainRegularization::kTowardsZero;
-  if (name == "initial" || name == "fixed" || name == "tuned") return GainRegularization::kTowardsInitialGains;
-  if (name == "last") return GainRegularization::kTowardsLastGains;
-  if (name == "initial-pd" || name == "fixed-pd" || name == "tuned-pd") {
-    return GainRegularization::kTowardsInitialProportionalDerivative;
+// What --gain-centre NAME asks for: the centre of Theta, and whose gains the controller starts
+// from (fixed, tuned: the fixed or the tuned PID's, which then are the centre's initial gains).
+struct GainCentre {
+  enum class Start { kSettings, kFixed, kTuned };
+  GainRegularization regularization;
+  Start start;
+};
+GainCentre parse_gain_centre(const std::string& name) {
+  using R = GainRegularization;
+  using S = GainCentre::Start;
+  static const std::pair<const char*, GainCentre> kNames[] = {
+      {"zero", {R::kTowardsZero, S::kSettings}},
+      {"initial", {R::kTowardsInitialGains, S::kSettings}},
+      {"fixed", {R::kTowardsInitialGains, S::kFixed}},
+      {"tuned", {R::kTowardsInitialGains, S::kTuned}},
+      {"last", {R::kTowardsLastGains, S::kSettings}},
+      {"initial-pd", {R::kTowardsInitialProportionalDerivative, S::kSettings}},
+      {"fixed-pd", {R::kTowardsInitialProportionalDerivative, S::kFixed}},
+      {"tuned-pd", {R::kTowardsInitialProportionalDerivative, S::kTuned}}};
+  std::string known;
+  for (const auto& [known_name, centre] : kNames) {
+    if (name == known_name) return centre;
+    known += (known.empty() ? "" : ", ") + std::string(known_name);
   }
-  throw std::invalid_argument("unknown gain centre '" + name +
-                              "' (zero, initial, fixed, tuned, last, initial-pd, fixed-pd, tuned-pd)");
+  throw std::invalid_argument("unknown gain centre '" + name + "' (" + known + ")");
 }
 IntegralForm parse_integral_form(const std::string& name) {
   if (name == "error") return IntegralForm::kErrorIntegral;
@@ -134,10 +152,9 @@ class AdaptiveLoop : public LoopController {
     s.gain_upper = sc.gain_upper;
     // --gain-centre fixed (tuned): start from, and regularise towards, the fixed (tuned) PID's
     // gains; fixed-pd (tuned-pd) towards their Kp and Kd, Ki towards 0.
-    const bool centred = options.gain_centre == "fixed" || options.gain_centre == "tuned" ||
-                         options.gain_centre == "fixed-pd" || options.gain_centre == "tuned-pd";
-    const bool tuned = options.controller == "tuned" ||
-                       (!fixed && (options.gain_centre == "tuned" || options.gain_centre == "tuned-pd"));
+    const GainCentre centre = parse_gain_centre(options.gain_centre);
+    const bool centred = centre.start != GainCentre::Start::kSettings;
+    const bool tuned = options.controller == "tuned" || (!fixed && centre.start == GainCentre::Start::kTuned);
     const Eigen::VectorXd& fixed_gains = tuned ? sc.tuned_gains : (options.gains.size() ? options.gains : sc.fixed_gains);
     if (fixed_gains.size() != sc.fixed_gains.size()) {
       throw std::invalid_argument(tuned
@@ -170,7 +187,7 @@ class AdaptiveLoop : public LoopController {
     } else {
       s.input_rate_weight = options.relative_input_rate * sc.input_weight;
     }
-    s.gain_regularization = parse_gain_centre(options.gain_centre);
+    s.gain_regularization = centre.regularization;
     s.gain_smoothness_weight = options.gain_smoothness;
     if (options.learning_rate > 0.0) s.adam.learning_rate = options.learning_rate;
     if (options.carry_adam_moments) s.adam.reset_moments_each_step = false;
