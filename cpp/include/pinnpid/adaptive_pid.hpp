@@ -126,10 +126,9 @@ class AdaptivePid {
     if (error_ && !sized(settings_, problem_.n(), problem_.m())) settings_ = Settings(problem_.n(), problem_.m());
     if (!error_) {
       problem_.configure(settings_, constraint);
-      if (settings_.gain_regularization == GainRegularization::kTowardsInitialGains ||
-          settings_.gain_regularization == GainRegularization::kTowardsInitialProportionalDerivative) {
-        const bool integral_free =
-            settings_.gain_regularization == GainRegularization::kTowardsInitialProportionalDerivative;
+      const GainRegularization centre = settings_.gain_regularization;
+      const bool integral_free = centre == GainRegularization::kTowardsInitialProportionalDerivative;
+      if (centre == GainRegularization::kTowardsInitialGains || integral_free) {
         for (int a = 0; a < gain_count(); ++a) {
           problem_.gain_centre()[a] = integral_free && problem_.integral_gain(a) ? Scalar(0) : initial_gain(a);
         }
@@ -794,7 +793,9 @@ class AdaptivePid {
   Scalar adam_update() noexcept {
     const int count = problem_.parameters();
     const int p = gain_count();
-    ++adam_step_;
+    // With the moments carried (reset_moments_each_step off) the count grows with every
+    // iteration of every step: it stops short of overflow (beta^count is 0 long before).
+    if (adam_step_ < std::numeric_limits<int>::max()) ++adam_step_;
     const double b1 = settings_.adam.beta1, b2 = settings_.adam.beta2;
     const Scalar correction1 = Scalar(1.0 - std::pow(b1, adam_step_));
     const Scalar correction2 = Scalar(1.0 - std::pow(b2, adam_step_));
