@@ -133,6 +133,42 @@ TEST(ManipulatorSimulation, VelocityReversalSwitchesSlipDirection) {
   EXPECT_LE(difference, kRegularizationTolerance);
 }
 
+// An input that puts the stick friction torque lambda within rounding of the Coulomb level c:
+// each one-sided vector field then points along dbeta = 0 to within rounding, and a switching
+// rule without a margin went round stick -> slip -> stick (or slip -> slip) without t moving
+// until max_mode_switches_per_interval (a timed closed loop under load met it at t = 3e-17 s
+// into an interval, from [-1.07e-3, -1.43e-3, 2.0e-4, -1.4e-26]). Every input from 20 ulps
+// below to 20 above the breakaway one, from that state and from rest at the upright
+// equilibrium, must integrate the interval, with few switches.
+TEST(ManipulatorSimulation, InputAtTheBreakawayLevelIntegratesWithoutChattering) {
+  const Manipulator plant;
+  ZohSimulator simulator{plant};
+  const std::vector<Eigen::Vector4d> starts = {
+      {-0.0010701698413623311, -0.0014265349315842198, 0.00019999032455398461, -1.3782977736021518e-26},
+      {0.0, 0.0, 0.0, 0.0}};
+  for (const Eigen::Vector4d& start : starts) {
+    // lambda is affine and increasing in u2: bisect for the smallest u2 with lambda >= c.
+    const auto lambda = [&](double u2) {
+      return plant.stick_friction_torque(start, Eigen::Vector2d(0.0, u2));
+    };
+    double lo = -0.5, hi = 0.5;
+    ASSERT_LT(lambda(lo), plant.coulomb_friction());
+    ASSERT_GT(lambda(hi), plant.coulomb_friction());
+    while (std::nextafter(lo, hi) < hi) {
+      const double mid = 0.5 * (lo + hi);
+      (lambda(mid) >= plant.coulomb_friction() ? hi : lo) = mid;
+    }
+    double u2 = hi;
+    for (int k = 0; k < 20; ++k) u2 = std::nextafter(u2, -1.0);
+    for (int k = 0; k <= 40; ++k, u2 = std::nextafter(u2, 1.0)) {
+      const Eigen::VectorXd x0 = start;
+      EXPECT_NO_THROW(simulator.advance(x0, Eigen::Vector2d(0.0, u2), 0.1))
+          << "u2 = " << u2 << " (" << k - 20 << " ulps from breakaway), start " << start.transpose();
+      EXPECT_LE(simulator.last_stats().mode_switches, 4) << "u2 = " << u2;
+    }
+  }
+}
+
 TEST(ManipulatorSimulation, StuckJointBreaksAwayWhenTheLinkMoves) {
   ZohSimulator simulator{Manipulator()};
   ZohSimulator regularized(std::make_shared<RegularizedCoulombManipulator>(kRegularizationEps));

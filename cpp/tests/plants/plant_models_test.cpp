@@ -291,14 +291,18 @@ TEST(TwoLinkManipulator, SwitchingFunctionsAndTransitions) {
   EXPECT_EQ(Manipulator::switching_directions(Manipulator::kStick), Eigen::Vector2i(1, -1));
   const double lambda = plant.stick_friction_torque(x, u);
   const Eigen::Vector2d stick_g = plant.switching_functions(x, u, Manipulator::kStick);
-  EXPECT_DOUBLE_EQ(stick_g(0), lambda - 0.492);
-  EXPECT_DOUBLE_EQ(stick_g(1), lambda + 0.492);
+  // The stick test's limit: 0.492 with its margin above rounding.
+  const double limit = plant.stick_limit();
+  EXPECT_NEAR(limit, 0.492, 1e-9);
+  EXPECT_GT(limit, 0.492);
+  EXPECT_DOUBLE_EQ(stick_g(0), lambda - limit);
+  EXPECT_DOUBLE_EQ(stick_g(1), lambda + limit);
   // Arriving at dbeta = 0 from slip+: projected, then decided by |lambda|.
   Eigen::Vector4d arriving = x;
   const int after = plant.mode_after_switch(Manipulator::kSlipPositive, Eigen::Vector2i(1, 0),
                                             arriving, u);
   EXPECT_EQ(arriving(3), 0.0);
-  EXPECT_EQ(after, std::abs(lambda) <= 0.492
+  EXPECT_EQ(after, std::abs(lambda) <= limit
                        ? Manipulator::kStick
                        : (lambda > 0 ? Manipulator::kSlipPositive : Manipulator::kSlipNegative));
   // Breaking away from stick follows the fired function.

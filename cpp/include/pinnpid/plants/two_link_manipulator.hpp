@@ -37,9 +37,10 @@
 // the sliding vector field is the stick mode above.
 // Mode changes are found by CVODE root finding on the switching functions:
 //   slip+: dbeta (crossing downwards only),  slip-: dbeta (crossing upwards only),
-//   stick: lambda - 0.492 (upwards -> slip+), lambda + 0.492 (downwards -> slip-).
+//   stick: lambda - c' (upwards -> slip+), lambda + c' (downwards -> slip-),
+// with c' = 0.492 (1 + 1e-10) (stick_limit(): a margin above rounding).
 // At a root in a slip mode dbeta is set to 0 (it is zero to within the root tolerance) and
-// |lambda| <= 0.492 gives stick, otherwise slip in the direction of sign(lambda). At the start of
+// |lambda| <= c' gives stick, otherwise slip in the direction of sign(lambda). At the start of
 // an interval the mode comes from the state: dbeta > 0 slip+, dbeta < 0 slip-, dbeta == 0 the
 // stick test. With zero Coulomb coefficient (e.g. without_friction()) there is a single smooth
 // mode (kSmooth) and no switching function.
@@ -213,6 +214,14 @@ class TwoLinkManipulator {
                                     dbeta);
   }
   Scalar coulomb_friction() const noexcept { return k_.friction2_coulomb; }
+  // The stick test's limit on |lambda|: c raised by a margin far above rounding and far below
+  // anything physical. Without it, at |lambda| within rounding of c both one-sided vector fields
+  // run along dbeta = 0 to within rounding, the slip mode's dbeta leaves 0 with the wrong sign,
+  // and the switching went round slip -> slip (or stick -> slip -> stick) with t not moving
+  // (ManipulatorSimulation.InputAtTheBreakawayLevelIntegratesWithoutChattering). With it, a
+  // slip mode is entered only with |lambda| - c >= 1e-10 c, so its dbeta grows with the
+  // right sign; the breakaway comes when lambda has risen by 1e-10 c more.
+  Scalar stick_limit() const noexcept { return k_.friction2_coulomb * Scalar(1 + 1e-10); }
 
   // numpy's sign: sign(0) = 0.
   static Scalar sign(Scalar v) noexcept {
@@ -311,7 +320,8 @@ class TwoLinkManipulator {
       case kSlipNegative: return SwitchingValues(x(3), Scalar(1));
       case kStick: {
         const Scalar lambda = stick_friction_torque(x, u);
-        return SwitchingValues(lambda - k_.friction2_coulomb, lambda + k_.friction2_coulomb);
+        const Scalar limit = stick_limit();
+        return SwitchingValues(lambda - limit, lambda + limit);
       }
       default: return SwitchingValues(Scalar(1), Scalar(1));
     }
@@ -537,7 +547,7 @@ class TwoLinkManipulator {
   int mode_on_stick_manifold(const State& x, const Input& u) const noexcept {
     using std::abs;
     const Scalar lambda = stick_friction_torque(x, u);
-    if (abs(lambda) <= k_.friction2_coulomb) return kStick;
+    if (abs(lambda) <= stick_limit()) return kStick;
     return lambda > Scalar(0) ? kSlipPositive : kSlipNegative;
   }
 
