@@ -71,12 +71,15 @@ MISSED = {
     "dc-motor-regulation from [-1.5, 0, 0, 0]": {},
     "dc-motor-servo": {},
     "dc-motor-servo from [1, 0, 0, 0]": {},
-    # The grid-tuned PID was chosen on this scenario for IAE: 1.033 on all three (1.044-1.045
-    # with e'Q e). The second and third level steps end 0.20 and 0.19 x the SIMC PID's late error.
+    # The grid-tuned PID was chosen on this scenario for IAE. With the preset's horizon of 20 on
+    # the tanks (stop 46) 0.978, 0.995, 0.998: met on all three, with less room than their spread
+    # (1.033 on all three with 10 steps; 1.044-1.045 with e'Q e). The third level step ends 0.21,
+    # 0.19, 0.17 x the SIMC PID's late error.
     "two-tank-levels": {"IAE <= tuned": 1.05},
     # The bias's change detector follows the inflow (without it 2.80 x the tuned PID's IAE):
-    # IAE 0.956 on all three (1.274-1.275 with e'Q e); the late error after the inflow step 2.02
-    # x the SIMC PID's on all three (0.028 cm against 0.014; 2.54-2.63 with e'Q e).
+    # IAE 0.872 on all three (0.956 with 10 steps, 1.274-1.275 with e'Q e); the late error after
+    # the inflow step 2.01 x the SIMC PID's on all three (0.028 cm against 0.014; 2.54-2.63 with
+    # e'Q e).
     "two-tank-disturbance": {"late error x0 seg 1": 2.05},
 }
 

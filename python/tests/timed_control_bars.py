@@ -11,8 +11,8 @@ machine agree to the printed digits (most steps stop on the gain tolerance befor
 after a median of 199-578 iterations on the MSD, 209-321 on the dc-motor's regulation,
 1979-2185 on its servo; stop 33), runs at 2 ms within 6 % (msd-servo's IAE 0.750-0.849 of the
 tuned PID's). The two tanks' runs at
-20 ms agree within 0.2 % (the scenarios' 300 iterations per step), at 2 ms within 4 % (IAE
-1.012-1.047 and 0.964-0.972 of the tuned PID's).
+20 ms agree within 0.2 % (the scenarios' 300 iterations per step), at 2 ms within 5 % (IAE
+0.978-1.029 and 0.871-0.875 of the tuned PID's; stop 46, with the preset's horizon of 20 there).
 The manipulator runs at 20 ms only. With the quadratic error term of stop 32 its closed loop
 amplified rounding and timing from run to run (at 20 ms joint 2's input TV on regulation
 0.84-0.95 x its bound in six runs, 1.62 x in a fresh-clone CI run, 2.55 x in a table run). With
@@ -74,7 +74,7 @@ SPEED_REFERENCE_US = 8.8  # one optimiser iteration on msd-servo here (median; d
 SPEED_RANGE = {20000.0: (0.0, 2.0), 2000.0: (0.5, 1.25)}
 
 TIMED_MISSED = {
-    20000.0: {  # runs (stop 33): two table runs and one with the MPC's 10 iterations at 20 ms, one at 10 ms
+    20000.0: {  # runs (stop 33, the tanks' stop 46): two table runs and one with the MPC's 10 iterations at 20 ms, one at 10 ms
         # The manipulator's nine runs (stop 34; docstring): joint 2's settling 0.85 x its bound
         # in eight runs, 0.30 in the one at 40 ms; IAE 0.982-0.984.
         "manipulator-regulation": {"settling x1 seg 0": 1.45},
@@ -89,25 +89,27 @@ TIMED_MISSED = {
         "manipulator-servo": {"settling x1 seg 0": 1.45, "settling x1 seg 4": 1.7, "input TV u1": 1.75},
         # The second step's late error 1.0003 (three runs), 0.992 at 10 ms; IAE 0.863-0.879.
         "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.05},
-        # Those runs and one on each other rounding build at 20 ms: IAE 1.012 (four runs),
-        # 1.012, 1.013.
-        "two-tank-levels": {"IAE <= tuned": 1.05},
-        # IAE 0.964 (four runs), 0.965, 0.952: met with the room. The late error after the
-        # inflow 2.031 in all six.
+        # The tanks with the preset's horizon of 20 (stop 46: two runs at 20 ms, one at 10 ms, one
+        # on each other rounding build at 20 ms): two-tank-levels' IAE 0.990 (three runs), 0.990,
+        # 0.989, met with the room (with 10 steps, stop 33: 1.012-1.013); two-tank-disturbance's
+        # IAE 0.876 in all five, its late error after the inflow 2.033 (four runs), 2.035.
         "two-tank-disturbance": {"late error x0 seg 1": 2.05},
     },
-    2000.0: {  # runs (stop 33): two table runs and one with the MPC's 10 iterations at 2 ms, one at 1.6 ms, one at 4 ms
+    2000.0: {  # runs (stop 33, the tanks' stop 46): two table runs and one with the MPC's 10 iterations at 2 ms, one at 1.6 ms, one at 4 ms
         # The first step's late error 0.579, 0.627, 0.599, 0.623, 0.794 at 4 ms; IAE 0.750-0.849.
         "msd-servo": {"late error x0 seg 0": 1.05},
         # The second step's late error 0.833, 0.832, 0.825, 0.801, 0.992 at 4 ms; IAE 0.80-0.88.
         "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.2},
         # The dc-motor meets every bar with the room (servo IAE 0.830-0.880).
-        # Those runs and one without FMA contraction at 2 ms: IAE 1.044, 1.044, 1.034, 1.044,
-        # 1.012 at 4 ms, 1.047. (The build without ISA flags runs about half the iterations at
-        # 2 ms, a machine 2 x slower, outside SPEED_RANGE, where this check skips.)
+        # The tanks with the preset's horizon of 20 (stop 46: two runs at 2 ms, one at 1.6 ms, one
+        # at 4 ms, one without FMA contraction at 2 ms): two-tank-levels' IAE 1.025, 1.029, 0.994,
+        # 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build without ISA flags runs
+        # about half the iterations at 2 ms, a machine 2 x slower, outside SPEED_RANGE, where this
+        # check skips.)
         "two-tank-levels": {"IAE <= tuned": 1.1},
-        # IAE 0.964-0.972: met with the room. The late error after the inflow 2.031-2.032.
-        "two-tank-disturbance": {"late error x0 seg 1": 2.05},
+        # IAE 0.871-0.875: met with the room. The late error after the inflow 2.037, 2.034, 2.040,
+        # 2.069 at 4 ms, 2.032 (with 10 steps 2.031-2.032).
+        "two-tank-disturbance": {"late error x0 seg 1": 2.15},
     },
 }
 

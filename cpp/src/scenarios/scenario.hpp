@@ -40,6 +40,10 @@ struct Scenario {
   Eigen::VectorXd gain_lower, gain_upper;  // [Kp..., Ki..., Kd...]
   std::vector<std::string> gain_names;
   int horizon = 20;
+  // The `offset-free` preset's horizon (steps). 10 where the plant's dynamics fit in them: an
+  // iteration costs half the 20's, so a budget buys twice as many (docs/results.md, "The
+  // horizon"). A plant whose inputs take longer to show sets more (its registration says why).
+  int offset_free_horizon = 10;
   int max_iterations = 16000;
   // mu of Theta. The paper uses 1; 0.01 measured better in every scenario (README), so it is
   // this project's default; `pinnpid-sim --mu 1` runs the paper's value.

@@ -98,6 +98,11 @@ struct PlantRegistration<TwoTank<double>> {
     base.gain_upper = vector_of({5.0, 0.1, 50.0});
     base.gain_names = gain_names();
     base.horizon = 20;
+    // The `offset-free` preset keeps the 20 (100 s): its 10 elsewhere would be 50 s, less than one
+    // tank's lag. At 100 deterministic iterations per step two-tank-levels' IAE is 0.978 x the
+    // tuned PID's against 1.033 x with 10, and under 1 on all 8 noise seeds against 3 of 8
+    // (tools/seed_spread.py); two-tank-disturbance's 0.872 x against 0.956 x (docs/results.md).
+    base.offset_free_horizon = 20;
     // Iterations per step: 300, a few ms (the default budget, 10 % of dT, would be 0.5 s).
     base.max_iterations = 300;
     base.fixed_gains = vector_of({0.5, 0.0045, 15.0});  // SIMC, above
