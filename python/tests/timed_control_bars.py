@@ -12,7 +12,7 @@ after a median of 199-578 iterations on the MSD, 209-321 on the dc-motor's regul
 1979-2185 on its servo; stop 33), runs at 2 ms within 6 % (msd-servo's IAE 0.750-0.849 of the
 tuned PID's). The two tanks' runs at
 20 ms agree within 0.2 % (the scenarios' 300 iterations per step), at 2 ms within 5 % (IAE
-0.978-1.029 and 0.871-0.875 of the tuned PID's; stop 46, with the preset's horizon of 20 there).
+0.978-1.029 and 0.857-0.875 of the tuned PID's; stop 46, with the preset's horizon of 20 there).
 The manipulator runs at 20 ms only. With the quadratic error term of stop 32 its closed loop
 amplified rounding and timing from run to run (at 20 ms joint 2's input TV on regulation
 0.84-0.95 x its bound in six runs, 1.62 x in a fresh-clone CI run, 2.55 x in a table run). With
@@ -101,14 +101,14 @@ TIMED_MISSED = {
         # The second step's late error 0.833, 0.832, 0.825, 0.801, 0.992 at 4 ms; IAE 0.80-0.88.
         "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.2},
         # The dc-motor meets every bar with the room (servo IAE 0.830-0.880).
-        # The tanks with the preset's horizon of 20 (stop 46: two runs at 2 ms, one at 1.6 ms, one
-        # at 4 ms, one without FMA contraction at 2 ms): two-tank-levels' IAE 1.025, 1.029, 0.994,
-        # 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build without ISA flags runs
+        # The tanks with the preset's horizon of 20 (stop 46: three runs at 2 ms, one at 1.6 ms,
+        # one at 4 ms, one without FMA contraction at 2 ms): two-tank-levels' IAE 1.025, 1.029,
+        # 0.979, 0.994, 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build without ISA flags runs
         # about half the iterations at 2 ms, a machine 2 x slower, outside SPEED_RANGE, where this
         # check skips.)
         "two-tank-levels": {"IAE <= tuned": 1.1},
-        # IAE 0.871-0.875: met with the room. The late error after the inflow 2.037, 2.034, 2.040,
-        # 2.069 at 4 ms, 2.032 (with 10 steps 2.031-2.032).
+        # IAE 0.857-0.875: met with the room. The late error after the inflow 2.037, 2.034, 2.024,
+        # 2.040, 2.069 at 4 ms, 2.032 (with 10 steps 2.031-2.032).
         "two-tank-disturbance": {"late error x0 seg 1": 2.15},
     },
 }
