@@ -101,9 +101,9 @@ TIMED_MISSED = {
         # The second step's late error 0.833, 0.832, 0.825, 0.801, 0.992 at 4 ms; IAE 0.80-0.88.
         "msd-servo from [0.8, 0]": {"late error x0 seg 1": 1.2},
         # The dc-motor meets every bar with the room (servo IAE 0.830-0.880).
-        # The tanks with the preset's horizon of 20 (stop 46: three runs at 2 ms, one at 1.6 ms,
-        # one at 4 ms, one without FMA contraction at 2 ms): two-tank-levels' IAE 1.025, 1.029,
-        # 0.979, 0.994, 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build without ISA flags runs
+        # The tanks with the preset's horizon of 20 (stop 46: four runs at 2 ms, one at 1.6 ms,
+        # one at 4 ms, one without FMA contraction at 2 ms): two-tank-levels' IAE 1.025, 1.025,
+        # 1.029, 0.979, 0.994, 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build without ISA flags runs
         # about half the iterations at 2 ms, a machine 2 x slower, outside SPEED_RANGE, where this
         # check skips.)
         "two-tank-levels": {"IAE <= tuned": 1.1},
