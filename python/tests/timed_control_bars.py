@@ -103,9 +103,9 @@ TIMED_MISSED = {
         # The dc-motor meets every bar with the room (servo IAE 0.830-0.880).
         # The tanks with the preset's horizon of 20 (stop 46: four runs at 2 ms, one at 1.6 ms,
         # one at 4 ms, one without FMA contraction at 2 ms): two-tank-levels' IAE 1.025, 1.025,
-        # 1.029, 0.979, 0.994, 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build without ISA flags runs
-        # about half the iterations at 2 ms, a machine 2 x slower, outside SPEED_RANGE, where this
-        # check skips.)
+        # 1.029, 0.979, 0.994, 0.990, 0.978 (with 10 steps, stop 33: 1.012-1.047). (The build
+        # without ISA flags runs about half the iterations at 2 ms, a machine 2 x slower, outside
+        # SPEED_RANGE, where this check skips.)
         "two-tank-levels": {"IAE <= tuned": 1.1},
         # IAE 0.857-0.875: met with the room. The late error after the inflow 2.037, 2.034, 2.024,
         # 2.040, 2.069 at 4 ms, 2.032 (with 10 steps 2.031-2.032).

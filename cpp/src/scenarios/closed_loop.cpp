@@ -691,9 +691,7 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   }
   if (options.preset == "paper" || options.controller != "adaptive") return options;
   if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
-  // 10 steps instead of the scenario's 20 on all but the tanks (Scenario::offset_free_horizon):
-  // more bars met at 100 deterministic iterations (with mu = 1e-3, 10 steps: 74 of 87; 5, 15,
-  // 20: 69, 70, 69) and at both budgets, where each iteration costs half as much (docs/results.md).
+  // The preset's horizon, not the scenario's (the paper's 20): Scenario::offset_free_horizon says why.
   if (options.horizon <= 0) options.horizon = sc.offset_free_horizon;
   // The barrier's ramp ends at 1/rho = 10 instead of the paper's 1e3: a step at a budget runs
   // 200-600 iterations, all but the ramp's 100 at the end weight, and 1e3 there pushes Ki

@@ -40,8 +40,9 @@ struct Scenario {
   Eigen::VectorXd gain_lower, gain_upper;  // [Kp..., Ki..., Kd...]
   std::vector<std::string> gain_names;
   int horizon = 20;
-  // The `offset-free` preset's horizon (steps). 10 where the plant's dynamics fit in them: an
-  // iteration costs half the 20's, so a budget buys twice as many (docs/results.md, "The
+  // The `offset-free` preset's horizon (steps). 10 where the plant's dynamics fit in them: more
+  // bars met at 100 deterministic iterations (with mu = 1e-3, 10 steps: 74 of 87; 5, 15, 20: 69,
+  // 70, 69) and at both budgets, where an iteration costs half the 20's (docs/results.md, "The
   // horizon"). A plant whose inputs take longer to show sets more (its registration says why).
   int offset_free_horizon = 10;
   int max_iterations = 16000;
