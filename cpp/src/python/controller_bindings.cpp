@@ -346,6 +346,7 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
     else if (key == "noise") options.noise = py::cast<double>(value);
     else if (key == "seed") options.seed = py::cast<std::uint64_t>(value);
     else if (key == "deterministic") options.deterministic = py::cast<bool>(value);
+    else if (key == "scalar") options.scalar = py::cast<std::string>(value);
     else if (key == "gain_schedule") options.gain_schedule = py::cast<std::string>(value);
     else if (key == "derivative") options.derivative = py::cast<std::string>(value);
     else if (key == "quadrature") options.quadrature = py::cast<std::string>(value);
@@ -543,7 +544,7 @@ void bind_controller(py::module_& mod) {
       "naming the item that is not of that form.");
   mod.def("run_scenario", &run_scenario_binding, py::arg("name"), py::arg("controller") = "adaptive",
           "Run a pinnpid-sim scenario; returns its trajectory as arrays (t, x, reference, input, gains; measured: what the controller was given, estimate: the state it acted on, model_bias: the adaptive controller's estimated model bias, 0 for the fixed PIDs, NaN for the MPCs) and its metrics (dict). Keyword "
-          "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, gain_schedule, "
+          "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, scalar ('double' or 'float': the PID controller's arithmetic), gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, fallback_gains ('fixed' or 'held': the gains out of the model's domain), gain_smoothness, learning_rate, carry_adam_moments, optimiser ('adam' or 'lbfgs'), "
           "derivative_filter, setpoint_weights ((b, c) on the controlled coordinates), anti_windup, integral_form ('error' or 'gain-weighted': the integral of Ki e), tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), error_weight (x Q and Q_T), terminal_weight (x Q), input_weight (x R), gains, barrier, "
           "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, model_distrust (the estimator acts on the measurement while the monitor flags more than this share of the steps; 0: off), faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "

@@ -10,6 +10,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 #include <time.h>
@@ -138,18 +139,23 @@ template <class Net, class Constraint>
 class AdaptiveLoop : public LoopController {
  public:
   using Controller = AdaptivePid<Net, 20, Constraint>;
+  using Scalar = typename Net::Scalar;
 
   AdaptiveLoop(PinnModel<Net> model, const Scenario& sc, const RunOptions& options, bool fixed,
                const Constraint& constraint)
       : model_(std::make_unique<PinnModel<Net>>(std::move(model))) {
+    // The scenario's numbers in the controller's scalar type (a copy where that is double).
+    const auto as_scalar = [](const Eigen::VectorXd& v) -> Eigen::Matrix<Scalar, Eigen::Dynamic, 1> {
+      return v.cast<Scalar>();
+    };
     auto s = model_->default_settings();
-    s.state_weight = options.error_weight.value_or(1.0) * sc.state_weight;
-    s.terminal_weight = options.terminal_weight * s.state_weight;
-    s.input_weight = options.input_weight * sc.input_weight;
-    s.input_box.lower = sc.input_lower;
-    s.input_box.upper = sc.input_upper;
-    s.gain_lower = sc.gain_lower;
-    s.gain_upper = sc.gain_upper;
+    s.state_weight = as_scalar(options.error_weight.value_or(1.0) * sc.state_weight);
+    s.terminal_weight = static_cast<Scalar>(options.terminal_weight) * s.state_weight;
+    s.input_weight = as_scalar(options.input_weight * sc.input_weight);
+    s.input_box.lower = as_scalar(sc.input_lower);
+    s.input_box.upper = as_scalar(sc.input_upper);
+    s.gain_lower = as_scalar(sc.gain_lower);
+    s.gain_upper = as_scalar(sc.gain_upper);
     // --gain-centre fixed (tuned): start from, and regularise towards, the fixed (tuned) PID's
     // gains; fixed-pd (tuned-pd) towards their Kp and Kd, Ki towards 0.
     const GainCentre centre = parse_gain_centre(options.gain_centre);
@@ -162,11 +168,11 @@ class AdaptiveLoop : public LoopController {
                                       : "--gains needs " + std::to_string(sc.fixed_gains.size()) + " values (" +
                                             std::to_string(fixed_gains.size()) + " given)");
     }
-    if (fixed || centred) s.initial_gains = fixed_gains;
+    if (fixed || centred) s.initial_gains = as_scalar(fixed_gains);
     if (options.fallback_gains != "" && options.fallback_gains != "held" && options.fallback_gains != "fixed") {
       throw std::invalid_argument("unknown fallback gains '" + options.fallback_gains + "' (held, fixed)");
     }
-    if (!fixed && options.fallback_gains == "fixed") s.fallback_gains = fixed_gains;
+    if (!fixed && options.fallback_gains == "fixed") s.fallback_gains = as_scalar(fixed_gains);
     s.horizon = options.horizon > 0 ? options.horizon : sc.horizon;
     s.max_iterations = options.max_iterations >= 0 ? options.max_iterations : sc.max_iterations;
     if (options.budget_us > 0.0) s.budget_us = options.budget_us;
@@ -174,18 +180,18 @@ class AdaptiveLoop : public LoopController {
     s.gain_schedule = parse_schedule(options.gain_schedule);
     s.derivative_signal = parse_derivative(options.derivative);
     s.quadrature = parse_quadrature(options.quadrature);
-    s.regularization_weight = options.regularization >= 0.0 ? options.regularization : sc.regularization;
+    s.regularization_weight = static_cast<Scalar>(options.regularization >= 0.0 ? options.regularization : sc.regularization);
     if (options.mu_scale == "box") {
       // A gain whose box is {0} cannot move: scale 1 there rather than a weight of 1/0.
-      s.gain_regularization_scale = sc.gain_lower.cwiseAbs().cwiseMax(sc.gain_upper.cwiseAbs()).unaryExpr(
-          [](double magnitude) { return magnitude > 0.0 ? magnitude : 1.0; });
+      s.gain_regularization_scale = as_scalar(sc.gain_lower.cwiseAbs().cwiseMax(sc.gain_upper.cwiseAbs()).unaryExpr(
+          [](double magnitude) { return magnitude > 0.0 ? magnitude : 1.0; }));
     } else if (options.mu_scale != "one") {
       throw std::invalid_argument("unknown mu scale '" + options.mu_scale + "' (one, box)");
     }
     if (options.input_rate_weight != 0.0) {
-      s.input_rate_weight.setConstant(options.input_rate_weight);
+      s.input_rate_weight.setConstant(static_cast<Scalar>(options.input_rate_weight));
     } else {
-      s.input_rate_weight = options.relative_input_rate * sc.input_weight;
+      s.input_rate_weight = as_scalar(options.relative_input_rate * sc.input_weight);
     }
     s.gain_regularization = centre.regularization;
     s.gain_smoothness_weight = options.gain_smoothness;
@@ -228,22 +234,23 @@ class AdaptiveLoop : public LoopController {
     pid_ = std::make_unique<Controller>(model_->net, s, constraint);
     if (fixed) pid_->freeze_gains(true);
     // Warm-up at the initial state, as a deployment would do before closing the loop.
-    const typename Controller::State x0 = options.x0.size() ? options.x0 : sc.x0;
-    pid_->calibrate(x0, sc.reference_window(0.0, s.horizon));
+    const typename Controller::State x0 = (options.x0.size() ? options.x0 : sc.x0).template cast<Scalar>();
+    pid_->calibrate(x0, sc.reference_window(0.0, s.horizon).template cast<Scalar>());
   }
 
   ControllerOutput step(const Eigen::VectorXd& measured, const Eigen::MatrixXd& window) override {
-    const typename Controller::State x = measured;
-    const auto& r = pid_->step(x, window);
+    const typename Controller::State x = measured.cast<Scalar>();
+    const auto& r = pid_->step(x, window.cast<Scalar>());
     ControllerOutput out;
-    out.input = r.input;
-    out.gains = r.gains;
-    out.cost = r.cost;
+    out.input = r.input.template cast<double>();
+    out.gains = r.gains.template cast<double>();
+    out.cost = static_cast<double>(r.cost);
     out.iterations = r.iterations;
     out.compute_us = r.compute_us;
     out.status = to_string(r.status);
-    out.estimate = pid_->predicted_state(0);  // the state this step acted on (also with frozen gains)
-    out.model_bias = r.model_bias;
+    // The state this step acted on (also with frozen gains).
+    out.estimate = pid_->predicted_state(0).template cast<double>();
+    out.model_bias = r.model_bias.template cast<double>();
     return out;
   }
   void freeze() override { pid_->freeze_gains(true); }
@@ -293,7 +300,8 @@ class MpcLoop : public LoopController {
 #endif  // PINNPID_HAS_MPC_BASELINES
 
 // Weights with exactly FixedNet's layer sizes run on the compiled fixed-size path, any other
-// file within the capacity on RuntimeNet.
+// file within the capacity on RuntimeNet (double; a float FixedNet refuses other files, so that
+// the runner compiles one float controller per plant, not a runtime-sized one too).
 template <class FixedNet, class Constraint>
 std::unique_ptr<LoopController> adaptive_loop(const MlpWeights& weights, const std::string& path, const Scenario& sc,
                                               const RunOptions& options, bool fixed, const Constraint& constraint) {
@@ -301,8 +309,27 @@ std::unique_ptr<LoopController> adaptive_loop(const MlpWeights& weights, const s
     return std::make_unique<AdaptiveLoop<FixedNet, Constraint>>(load_for<FixedNet>(weights, path, sc), sc, options, fixed,
                                                                 constraint);
   }
-  return std::make_unique<AdaptiveLoop<RuntimeNet, Constraint>>(load_for<RuntimeNet>(weights, path, sc), sc, options,
-                                                                fixed, constraint);
+  if constexpr (std::is_same_v<typename FixedNet::Scalar, float>) {
+    throw std::invalid_argument("scalar float needs the architecture of plant " + sc.plant + "'s committed model; " +
+                                path + " has another (run it with scalar double)");
+  } else {
+    return std::make_unique<AdaptiveLoop<RuntimeNet, Constraint>>(load_for<RuntimeNet>(weights, path, sc), sc, options,
+                                                                  fixed, constraint);
+  }
+}
+
+// The PID controller (adaptive, fixed or tuned) on Net, with the plant's stability constraint
+// where the scenario asks for it.
+template <class Registration, class Net>
+std::unique_ptr<LoopController> pid_loop(const MlpWeights& weights, const std::string& path, const Scenario& sc,
+                                         const RunOptions& options, bool fixed) {
+  const auto constraint = Registration::stability_constraint();
+  if constexpr (std::decay_t<decltype(constraint)>::kActive) {
+    if (sc.stability_constraint && !fixed) return adaptive_loop<Net>(weights, path, sc, options, fixed, constraint);
+  } else if (sc.stability_constraint) {
+    throw std::invalid_argument("scenario " + sc.name + ": plant " + sc.plant + " has no stability constraint");
+  }
+  return adaptive_loop<Net>(weights, path, sc, options, fixed, NoGainConstraint{});
 }
 
 #if PINNPID_HAS_MPC_BASELINES
@@ -328,13 +355,10 @@ std::unique_ptr<LoopController> make_controller(Registration, const Scenario& sc
   if (name == "adaptive" || name == "fixed" || name == "tuned") {
     const bool fixed = name != "adaptive";
     const MlpWeights weights = read_weight_file(path);
-    const auto constraint = Registration::stability_constraint();
-    if constexpr (std::decay_t<decltype(constraint)>::kActive) {
-      if (sc.stability_constraint && !fixed) return adaptive_loop<Net>(weights, path, sc, options, fixed, constraint);
-    } else if (sc.stability_constraint) {
-      throw std::invalid_argument("scenario " + sc.name + ": plant " + sc.plant + " has no stability constraint");
+    if (options.scalar == "float") {
+      return pid_loop<Registration, FixedNet<Registration, float>>(weights, path, sc, options, fixed);
     }
-    return adaptive_loop<Net>(weights, path, sc, options, fixed, NoGainConstraint{});
+    return pid_loop<Registration, Net>(weights, path, sc, options, fixed);
   }
 #if PINNPID_HAS_MPC_BASELINES
   if (name == "pinn-mpc") return pinn_mpc_loop<Net>(read_weight_file(path), path, sc, options);
@@ -689,6 +713,9 @@ RunOptions resolve_preset(const Scenario& sc, RunOptions options) {
   if (!(options.estimator_model_distrust_share >= 0.0 && options.estimator_model_distrust_share < 1.0)) {
     throw std::invalid_argument("model_distrust must lie in [0, 1)");
   }
+  if (options.scalar != "double" && options.scalar != "float") {
+    throw std::invalid_argument("unknown scalar '" + options.scalar + "' (double, float)");
+  }
   if (options.preset == "paper" || options.controller != "adaptive") return options;
   if (options.input_rate_weight == 0.0 && options.relative_input_rate == 0.0) options.relative_input_rate = 3000.0;
   // The preset's horizon, not the scenario's (the paper's 20): Scenario::offset_free_horizon says why.
@@ -818,6 +845,7 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                      {"noise", std::to_string(noise)},
                      {"seed", std::to_string(options.seed)},
                      {"deterministic", options.deterministic ? "true" : "false"},
+                     {"scalar", options.scalar},
                      {"budget_us", std::to_string(options.budget_us > 0.0 ? options.budget_us : 1e5 * sc.dt)},
                      {"gain_schedule", options.gain_schedule},
                      {"derivative", options.derivative},

@@ -64,6 +64,11 @@ struct RunOptions {
   double noise = -1.0;                  // < 0: the scenario's
   std::uint64_t seed = 1;
   bool deterministic = false;           // adaptive: fixed iteration count, no clock
+  // The scalar type of the PID controller's model, rollout and optimiser (adaptive, fixed and
+  // tuned): "double" or "float". A float iteration is cheaper (pinnpid-bench compares them), so
+  // a time budget holds more iterations. Float needs the plant's committed architecture (the
+  // compiled fixed-size network). The plant, the runner and the metrics stay double.
+  std::string scalar = "double";
   // Adaptive-controller variants (the options of AdaptivePidSettings), by name.
   std::string gain_schedule = "per-step";      // held | per-step | one-step-ahead
   std::string derivative = "error-difference";  // error-difference | velocity-error

@@ -61,8 +61,8 @@ struct ValidationTrajectory {
 };
 
 // The compiled fixed-size network of a registration's committed model.
-template <class Registration>
-using FixedNet = Mlp<double, 1 + Registration::Plant::kStateSize + Registration::Plant::kInputSize,
+template <class Registration, typename Scalar = double>
+using FixedNet = Mlp<Scalar, 1 + Registration::Plant::kStateSize + Registration::Plant::kInputSize,
                      Registration::kHiddenWidth, Registration::kHiddenLayers, Registration::Plant::kStateSize>;
 
 inline Eigen::VectorXd vector_of(std::initializer_list<double> values) {

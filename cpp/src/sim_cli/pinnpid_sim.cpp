@@ -2,7 +2,7 @@
 //
 //   pinnpid-sim --scenario NAME --controller NAME [--model FILE] [--preset paper|offset-free]
 //               [--x0 a,b,c,d] [--budget-us N]
-//               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]
+//               [--max-iters N] [--noise FRAC] [--seed N] [--deterministic] [--scalar double|float]
 //               [--gain-schedule held|per-step|one-step-ahead]
 //               [--derivative error-difference|velocity-error] [--quadrature trapezoid|simpson]
 //               [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S | --relative-input-rate S/R] [--gain-centre zero|initial|fixed|tuned|last|initial-pd|fixed-pd|tuned-pd]
@@ -79,7 +79,7 @@ void usage(std::ostream& out) {
   out << "usage: pinnpid-sim --scenario NAME --controller adaptive|fixed|tuned|pinn-mpc|nominal-mpc [--model FILE]\n"
          "         [--preset offset-free|paper (default offset-free)]\n"
          "         [--x0 a,b,...] [--budget-us N] [--max-iters N] [--noise FRAC] [--seed N] [--deterministic]\n"
-         "         [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
+         "         [--scalar double|float] [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
          "         [--gain-centre zero|initial|fixed|tuned|last|initial-pd|fixed-pd|tuned-pd] [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--optimiser adam|lbfgs] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--integral-form error|gain-weighted] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip] [--model-distrust S]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
@@ -126,6 +126,7 @@ int main(int argc, char** argv) {
       else if (flag == "--noise") options.noise = parse_double(flag, value());
       else if (flag == "--seed") options.seed = static_cast<std::uint64_t>(parse_double(flag, value()));
       else if (flag == "--deterministic") options.deterministic = true;
+      else if (flag == "--scalar") options.scalar = value();
       else if (flag == "--preview") options.preview = true;
       else if (flag == "--mu") options.regularization = parse_double(flag, value());
       else if (flag == "--mu-scale") options.mu_scale = value();

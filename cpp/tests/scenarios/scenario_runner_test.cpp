@@ -2,6 +2,7 @@
 // against a brute-force evaluation, the CSV layout, and bit-identical deterministic runs.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <complex>
 #include <filesystem>
@@ -173,6 +174,54 @@ TEST(ScenarioRunner, UnknownNamesAreRejectedWithTheKnownOnes) {
   RunOptions options;
   options.controller = "lqr";
   EXPECT_THROW(run_scenario(find_scenario("msd-servo"), options), std::invalid_argument);
+}
+
+// scalar = "float" runs the PID controller in float. With frozen gains (the paper's fixed PID on
+// msd-servo, its 3 % noise the same seed) the law is the double one in float arithmetic: each
+// input is within a few float roundings of the double law's (|u| <= 1 here, so 1e-6 is ~8 float
+// epsilons of the box), and the stable loop damps, not amplifies, what one step's rounding moves
+// the state. The adaptive controller's iterates are not compared (a rounding flips Adam's
+// sign-normalised steps near an optimum); its float run must keep its inputs finite and inside
+// the box, and report the scalar it ran.
+TEST(ScenarioRunner, FloatControllerIsTheDoubleLawToFloatRounding) {
+  const Scenario& sc = find_scenario("msd-servo");
+  RunOptions options;
+  options.controller = "fixed";
+  const RunResult in_double = run_scenario(sc, options);
+  options.scalar = "float";
+  const RunResult in_float = run_scenario(sc, options);
+  ASSERT_EQ(in_double.rows.size(), in_float.rows.size());
+  double largest = 0.0, difference = 0.0;
+  for (std::size_t k = 0; k + 1 < in_double.rows.size(); ++k) {
+    largest = std::max(largest, in_double.rows[k].input.cwiseAbs().maxCoeff());
+    difference = std::max(difference, (in_float.rows[k].input - in_double.rows[k].input).cwiseAbs().maxCoeff());
+  }
+  EXPECT_GT(largest, 0.1);  // the law acted
+  EXPECT_GT(difference, 0.0);  // float arithmetic did run
+  EXPECT_LT(difference, 1e-6 * (sc.input_upper - sc.input_lower).maxCoeff()) << "largest input " << largest;
+
+  options.controller = "adaptive";
+  options.deterministic = true;
+  options.max_iterations = 20;
+  const RunResult adaptive = run_scenario(sc, options);
+  for (std::size_t k = 0; k + 1 < adaptive.rows.size(); ++k) {
+    const Eigen::VectorXd& u = adaptive.rows[k].input;
+    ASSERT_TRUE(u.allFinite()) << "step " << k;
+    EXPECT_TRUE((u.array() >= sc.input_lower.array()).all() && (u.array() <= sc.input_upper.array()).all()) << "step " << k;
+    EXPECT_TRUE(adaptive.rows[k].iterations >= 1 && adaptive.rows[k].iterations <= 20) << "step " << k;
+  }
+  EXPECT_EQ(adaptive.settings.at("scalar"), "float");
+}
+
+TEST(ScenarioRunner, UnknownScalarIsRejectedWithTheKnownOnes) {
+  RunOptions options;
+  options.scalar = "half";
+  try {
+    run_scenario(find_scenario("msd-servo"), options);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown scalar 'half' (double, float)"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
