@@ -408,6 +408,9 @@ def online_rows(case: Mismatch) -> list[tuple[str, str, dict]]:
         # (docs/results.md, "The model bias's change detector").
         rows.append(("adaptive, offset-free without the bias's change detector", "adaptive",
                      {"estimator": (0.05, 0.0, 0.05), "bias_from_measurements": True}))
+        # What a jump of the bias restarts (docs/results.md, "What a jump of the bias restarts").
+        for restart in ("mean", "both"):
+            rows.append((f"adaptive, offset-free, bias restart {restart}", "adaptive", {"bias_restart": restart}))
     return rows
 
 

@@ -190,6 +190,7 @@ def test_the_online_mismatch_shows_the_preset_without_its_change_detector_on_noi
     for name, rows in labels.items():
         noisy = pinnpid.scenario_info(mismatch.MISMATCH[name].scenario)["noise"] > 0
         assert ("adaptive, offset-free without the bias's change detector" in rows) == noisy, name
+        assert ("adaptive, offset-free, bias restart mean" in rows) == noisy, name
 
 
 def test_the_controller_fingerprint_tells_the_presets_apart_and_repeats() -> None:

@@ -722,8 +722,16 @@ class AdaptivePid {
         }
         if (e.model_bias_jump_needs_flag) may_jump(i) = flagged(i);
       }
+      StateFlags jumped(state_size());
       bias_tracker_.update(problem_.model_bias(), sample, e.model_bias_gain, e.model_bias_fast_gain,
-                           e.model_bias_jump, may_jump);
+                           e.model_bias_jump, may_jump, e.model_bias_running_mean, jumped);
+      // A jump says the model was wrong over the steps the detector took to see it, and the
+      // estimate followed the model's prediction all that while: it restarts at the measurement.
+      if (e.estimate_restart) {
+        for (int i = 0; i < state_size(); ++i) {
+          if (jumped(i)) state(i) = measured(i) - disturbance_(i);
+        }
+      }
       disturbance_ += e.disturbance_gain.cwiseProduct(innovation);
     } else {
       state = measured - disturbance_;

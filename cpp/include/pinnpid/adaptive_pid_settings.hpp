@@ -219,6 +219,18 @@ struct BarrierSettings {
 // average (measured on dc-motor-servo and two-tank-disturbance: docs/results.md). Coordinates
 // the monitor does not check (innovation_limit 0, an infinite box) are not gated.
 //
+// model_bias_running_mean (with model_bias_fast_gain): after a jump of a coordinate's w, w is
+// the running mean of that coordinate's samples since, the fast average counted as
+// 1 / model_bias_fast_gain of them, until its gain 1 / n falls to model_bias_gain
+// (detail/model_bias_tracker.hpp). Without it w learns at its slow gain what the fast average
+// had not yet caught up with at the jump, and with state_gain L < 1 the estimate's offset is
+// that lag times about (I - (1 - L) J)^-1 (1 - L), J the model's Jacobian in the state (7.2 on
+// two-tank-disturbance's first tank: docs/results.md).
+//
+// estimate_restart (with model_bias_fast_gain): where w jumps, the estimate of that coordinate
+// restarts at the measurement, x_hat_i = y_i - d_i, as on the first step: it followed the
+// wrong model while the detector caught up.
+//
 // model_bias_clipped: each coordinate's sample enters w at most the measurement monitor's limit
 // (innovation_limit x the state box's width) away from w, so that a stuck sensor or a spike,
 // which the monitor flags, moves w by at most gain x limit per step instead of taking w with
@@ -253,6 +265,8 @@ struct StateEstimatorSettings {
   StateVector model_bias_fast_gain = StateVector::Zero(state_size_);
   Scalar model_bias_jump = Scalar(4);
   bool model_bias_jump_needs_flag = false;
+  bool model_bias_running_mean = false;
+  bool estimate_restart = false;
   bool model_bias_clipped = false;
   Scalar model_distrust_share = Scalar(0);  // in [0, 1); 0: off
   int model_distrust_steps = 20;            // >= 1

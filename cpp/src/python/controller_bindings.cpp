@@ -268,6 +268,8 @@ class ControllerImpl final : public ControllerHandle {
     else if (key == "estimator_model_bias_jump") s.estimator.model_bias_jump = real();
     else if (key == "estimator_model_bias_jump_needs_flag") s.estimator.model_bias_jump_needs_flag = py::cast<bool>(v);
     else if (key == "estimator_model_bias_clipped") s.estimator.model_bias_clipped = py::cast<bool>(v);
+    else if (key == "estimator_model_bias_running_mean") s.estimator.model_bias_running_mean = py::cast<bool>(v);
+    else if (key == "estimator_estimate_restart") s.estimator.estimate_restart = py::cast<bool>(v);
     else if (key == "estimator_model_distrust_share") s.estimator.model_distrust_share = real();
     else if (key == "estimator_model_distrust_steps") s.estimator.model_distrust_steps = py::cast<int>(v);
     else if (key == "setpoint_weight") s.setpoint_weight = vector_from(v, n_, key);
@@ -404,6 +406,8 @@ py::dict run_scenario_binding(const std::string& name, const std::string& contro
       options.estimator_bias_clipped = py::cast<bool>(value);
     } else if (key == "bias_jump_needs_flag") {
       options.estimator_bias_jump_needs_flag = py::cast<bool>(value);
+    } else if (key == "bias_restart") {
+      options.estimator_bias_restart = py::cast<std::string>(value);
     } else if (key == "bias_jump") {
       options.estimator_model_bias_jump = py::cast<double>(value);
       if (!(options.estimator_model_bias_jump > 0.0)) throw py::value_error("run_scenario: bias_jump must be positive");
@@ -547,7 +551,7 @@ void bind_controller(py::module_& mod) {
           "overrides: model, x0, budget_us, max_iterations, noise, seed, deterministic, scalar ('double' or 'float': the PID controller's arithmetic), gain_schedule, "
           "derivative, quadrature, horizon, preview, mu, mu_scale ('one' or 'box': each gain in Theta by the largest magnitude of its gain box), preset ('offset-free', the default, or 'paper'), input_rate, relative_input_rate, gain_centre, fallback_gains ('fixed' or 'held': the gains out of the model's domain), gain_smoothness, learning_rate, carry_adam_moments, optimiser ('adam' or 'lbfgs'), "
           "derivative_filter, setpoint_weights ((b, c) on the controlled coordinates), anti_windup, integral_form ('error' or 'gain-weighted': the integral of Ki e), tracking_time_constant, input_rate_limit, error_deadband, error_penalty_width (x each controlled coordinate's box half-width), error_weight (x Q and Q_T), terminal_weight (x Q), input_weight (x R), gains, barrier, "
-          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_clip, model_distrust (the estimator acts on the measurement while the monitor flags more than this share of the steps; 0: off), faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
+          "estimator ((L, LD[, LW[, LF]])), bias_from_measurements, bias_jump, bias_jump_needs_flag, bias_restart ('none', 'mean', 'estimate' or 'both': after a jump of the bias, the bias is the running mean of the samples since, and/or the estimate restarts at the measurement), bias_clip, model_distrust (the estimator acts on the measurement while the monitor flags more than this share of the steps; 0: off), faults (['KIND@START+STEPS', ...]), plant_parameters ({name: value}: the simulated plant, "
           "which nominal-mpc predicts with), plant_changes ([(time, {name: value}), ...]: the simulated plant "
           "changes from time on, unknown to the controllers).");
   mod.def(

@@ -226,6 +226,12 @@ class AdaptiveLoop : public LoopController {
       for (int i : sc.controlled) s.estimator.model_bias_fast_gain(i) = options.estimator_model_bias_fast_gain;
       if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
       s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag.value_or(false);
+      const std::string& restart = options.estimator_bias_restart;
+      if (restart != "none" && restart != "mean" && restart != "estimate" && restart != "both") {
+        throw std::invalid_argument("unknown bias restart '" + restart + "' (none, mean, estimate, both)");
+      }
+      s.estimator.model_bias_running_mean = restart == "mean" || restart == "both";
+      s.estimator.estimate_restart = restart == "estimate" || restart == "both";
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
       s.estimator.model_bias_clipped = options.estimator_bias_clipped.value_or(false);
       s.estimator.model_distrust_share = options.estimator_model_distrust_share;
@@ -890,7 +896,10 @@ RunResult run_scenario(const Scenario& sc, const RunOptions& given) {
                                                         (options.estimator_model_bias_jump > 0.0
                                                              ? " jump " + std::to_string(options.estimator_model_bias_jump)
                                                              : "") +
-                                                        (options.estimator_bias_jump_needs_flag.value_or(false) ? " on flag" : "")
+                                                        (options.estimator_bias_jump_needs_flag.value_or(false) ? " on flag" : "") +
+                                                        (options.estimator_bias_restart != "none"
+                                                             ? " restart " + options.estimator_bias_restart
+                                                             : "")
                                                   : "") +
                                              (options.estimator_bias_from_measurements ? ",measurements" : "") +
                                              (options.estimator_bias_clipped.value_or(false) ? ",clipped" : "") +

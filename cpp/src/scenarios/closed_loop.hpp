@@ -164,6 +164,10 @@ struct RunOptions {
   // Its jump only where the measurement monitor flags the coordinate (StateEstimatorSettings::
   // model_bias_jump_needs_flag); not given: the preset's (offset-free: on with sensor noise).
   std::optional<bool> estimator_bias_jump_needs_flag;
+  // What a jump of the bias restarts (StateEstimatorSettings): "none", "mean" (the bias is the
+  // running mean of the samples since: model_bias_running_mean), "estimate" (the estimate
+  // restarts at the measurement: estimate_restart) or "both".
+  std::string estimator_bias_restart = "none";
   // The bias learns from consecutive measurements (StateEstimatorSettings::
   // model_bias_from_measurements) instead of the filtered innovation.
   bool estimator_bias_from_measurements = false;

@@ -11,7 +11,7 @@
 //               [--setpoint-weights B,C] [--preview]
 //               [--anti-windup conditional|back-calculation] [--integral-form error|gain-weighted] [--tracking-time TT] [--rate-limit R] [--deadband E]
 //               [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]
-//               [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag]
+//               [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--bias-restart none|mean|estimate|both]
 //               [--[no-]bias-clip] [--model-distrust S] [--fault KIND@START+STEPS ...]
 //               [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]
 //               [--realtime [--cpu N] [--priority P]] [--period-us N] [--out DIR] [--json]
@@ -43,7 +43,9 @@
 // consecutive measurements (StateEstimatorSettings::model_bias_from_measurements); --bias-jump J
 // sets the change detector's band, J times the RMS (model_bias_jump, default 4);
 // --bias-jump-needs-flag lets it jump only where the measurement monitor flags the coordinate
-// (model_bias_jump_needs_flag); --bias-clip / --no-bias-clip clip the bias's samples to the
+// (model_bias_jump_needs_flag); --bias-restart mean|estimate|both makes a jump restart the bias
+// as a running mean and/or the estimate at the measurement (model_bias_running_mean,
+// estimate_restart; default none); --bias-clip / --no-bias-clip clip the bias's samples to the
 // monitor's limit or not (model_bias_clipped; the offset-free preset clips without sensor noise);
 // --model-distrust S makes the estimator act on the measurement while the monitor flags more than
 // the share S of the steps (model_distrust_share; default 0: off).
@@ -82,7 +84,7 @@ void usage(std::ostream& out) {
          "         [--scalar double|float] [--gain-schedule held|per-step|one-step-ahead] [--derivative error-difference|velocity-error]\n"
          "         [--quadrature trapezoid|simpson] [--horizon N] [--mu MU] [--mu-scale one|box] [--input-rate S]\n"
          "         [--relative-input-rate S/R]\n"
-         "         [--gain-centre zero|initial|fixed|tuned|last|initial-pd|fixed-pd|tuned-pd] [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--optimiser adam|lbfgs] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--integral-form error|gain-weighted] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--[no-]bias-clip] [--model-distrust S]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
+         "         [--gain-centre zero|initial|fixed|tuned|last|initial-pd|fixed-pd|tuned-pd] [--fallback-gains held|fixed] [--gain-smoothness W] [--learning-rate LR] [--carry-adam-moments] [--optimiser adam|lbfgs] [--gains a,b,..] [--barrier R0,R1] [--derivative-filter TF] [--setpoint-weights B,C]\n         [--anti-windup conditional|back-calculation] [--integral-form error|gain-weighted] [--tracking-time TT] [--rate-limit R] [--deadband E]\n         [--error-penalty-width D] [--error-weight K] [--terminal-weight K] [--input-weight K]\n         [--preview] [--estimator L,LD[,LW[,LF]]] [--bias-from-measurements] [--bias-jump J] [--bias-jump-needs-flag] [--bias-restart none|mean|estimate|both] [--[no-]bias-clip] [--model-distrust S]\n         [--fault KIND@START+STEPS ...]\n         [--plant-parameters NAME=VALUE,...] [--plant-change TIME:NAME=VALUE,... ...]\n         [--realtime [--cpu N] [--priority P]] [--period-us N]\n         [--out DIR] [--json]\nfaults: dropout, stuck, spikes, actuator-half, payload, budget-cut\nscenarios:\n";
   for (const Scenario& s : all_scenarios()) out << "  " << s.name << ": " << s.description << "\n";
 }
 
@@ -173,6 +175,7 @@ int main(int argc, char** argv) {
       else if (flag == "--bias-clip") options.estimator_bias_clipped = true;
       else if (flag == "--no-bias-clip") options.estimator_bias_clipped = false;
       else if (flag == "--bias-jump-needs-flag") options.estimator_bias_jump_needs_flag = true;
+      else if (flag == "--bias-restart") options.estimator_bias_restart = value();
       else if (flag == "--model-distrust") options.estimator_model_distrust_share = parse_double(flag, value());
       else if (flag == "--bias-jump") {
         options.estimator_model_bias_jump = parse_double(flag, value());

@@ -81,6 +81,8 @@ void expect_allocation_free(const Model& model, Settings settings, typename Sett
       settings.estimator.model_bias_fast_gain.setConstant(variant == 2 || variant == 6 ? 0.5f : 0.0f);
       settings.estimator.model_bias_jump_needs_flag = variant == 2;
       settings.estimator.model_bias_clipped = variant == 6;
+      settings.estimator.model_bias_running_mean = variant == 2;
+      settings.estimator.estimate_restart = variant == 2 || variant == 6;
       // Variant 6 distrusts the model after a few flagged steps (the dropout, the far measurement).
       settings.estimator.model_distrust_share = variant == 6 ? 0.3f : 0.0f;
       settings.estimator.model_distrust_steps = 2;

@@ -13,6 +13,7 @@
 #include <string>
 
 #include "controller_test_support.hpp"
+#include "pinnpid/detail/model_bias_tracker.hpp"
 
 namespace {
 
@@ -229,6 +230,77 @@ TEST(StateEstimator, ModelBiasChangeDetectorFollowsAStepAndAveragesAtRest) {
   }
   EXPECT_LT(rms(rest_b, 0), 1.5 * rms(rest_a, 0));
   for (std::size_t k = 0; k < b.input.size(); ++k) ASSERT_TRUE(b.model_bias[k].allFinite()) << "step " << k;
+}
+
+// model_bias_running_mean on the tracker itself, noise-free: samples 0, then 1 from update 40
+// on, with the jump allowed on that update only (as where the monitor's flag clears once the
+// bias has jumped). The jump takes w to the fast average, 0.5; from there the slow gain closes
+// the gap by 5 % an update, 1 - w = 0.5 x 0.95^k, and the running mean, the fast average
+// counted as 1 / 0.5 = 2 samples, by 1 / n: 1 - w = 0.5 x 2 / (2 + k), until 1 / (2 + k)
+// reaches the slow gain (k = 18), then 5 % an update again.
+TEST(ModelBiasTracker, RunningMeanAfterAJumpAveragesTheSamplesSince) {
+  using Vector = Eigen::Matrix<double, 1, 1>;
+  using Flags = Eigen::Matrix<bool, 1, 1>;
+  const Vector gain = Vector::Constant(0.05), fast_gain = Vector::Constant(0.5);
+  const Vector zero = Vector::Zero(), one = Vector::Ones();
+  const Flags allowed = Flags::Constant(true), refused = Flags::Constant(false);
+  for (const bool running_mean : {false, true}) {
+    pinnpid::detail::ModelBiasTracker<Vector> tracker;
+    tracker.reset(1);
+    Vector bias = Vector::Zero();
+    Flags jumped;
+    for (int k = 0; k < 40; ++k) {
+      tracker.update(bias, zero, gain, fast_gain, 4.0, allowed, running_mean, jumped);
+      ASSERT_FALSE(jumped(0)) << "update " << k;
+    }
+    tracker.update(bias, one, gain, fast_gain, 4.0, allowed, running_mean, jumped);
+    ASSERT_TRUE(jumped(0));
+    ASSERT_EQ(bias(0), 0.5);
+    double expected_gap = 0.5;
+    for (int k = 1; k <= 40; ++k) {
+      tracker.update(bias, one, gain, fast_gain, 4.0, refused, running_mean, jumped);
+      ASSERT_FALSE(jumped(0)) << "update " << k;
+      const double n = 2.0 + k;
+      expected_gap *= running_mean && 1.0 / n > 0.05 ? 1.0 - 1.0 / n : 0.95;
+      EXPECT_NEAR(1.0 - bias(0), expected_gap, 1e-14) << "update " << k << (running_mean ? ", running mean" : "");
+      if (running_mean && k <= 18) {
+        EXPECT_NEAR(1.0 - bias(0), 1.0 / n, 1e-14) << "update " << k;
+      }
+    }
+  }
+}
+
+// estimate_restart, on the gated change detector's loop (a push of 3 x the monitor's limit from
+// step 150): until the push nothing jumps, so the estimate is bit for bit the detector's; on
+// each step where z's bias jumps its estimate is its measurement (d = 0 here), where without
+// the setting the estimate lags the plant by up to half the push's effect for ten steps
+// (measured: a mean error of 0.22 on z over the 30 steps after the push, 0.034 restarted).
+TEST(StateEstimator, EstimateRestartsAtTheMeasurementWhereTheBiasJumps) {
+  const auto model = pinnpid_test::load_msd<double>();
+  auto tracked = estimator_settings(model, 0.05, 0.0);
+  tracked.estimator.model_bias_gain.setConstant(0.05);
+  tracked.estimator.model_bias_from_measurements = true;
+  tracked.estimator.model_bias_fast_gain.setConstant(0.3);
+  tracked.estimator.model_bias_jump_needs_flag = true;
+  auto restart = tracked;
+  restart.estimator.estimate_restart = true;
+  const State push = 3.0 * tracked.innovation_limit * (tracked.state_domain.upper - tracked.state_domain.lower);
+  const int from = 150;
+  const LoopTrace a = run_loop(model, tracked, 200, State::Zero(), 1e-3, push, from);
+  const LoopTrace c = run_loop(model, restart, 200, State::Zero(), 1e-3, push, from);
+  for (std::size_t k = 0; k < static_cast<std::size_t>(from); ++k) ASSERT_EQ(c.estimate[k], a.estimate[k]) << "step " << k;
+  double error_a = 0.0, error_c = 0.0;
+  int restarts = 0;
+  for (std::size_t k = from; k < static_cast<std::size_t>(from + 30); ++k) {
+    error_a += std::fabs(a.estimate[k](0) - a.truth[k](0)) / 30.0;
+    error_c += std::fabs(c.estimate[k](0) - c.truth[k](0)) / 30.0;
+    if (c.flagged[k] && c.estimate[k](0) == c.measured[k](0)) ++restarts;
+    EXPECT_NE(a.estimate[k](0), a.measured[k](0)) << "step " << k;
+  }
+  std::printf("mean estimate error on z over the 30 steps after the push: %.3g followed, %.3g restarted (%d restarts)\n",
+              error_a, error_c, restarts);
+  EXPECT_GE(restarts, 1);
+  EXPECT_LT(error_c, 0.5 * error_a);
 }
 
 // model_bias_jump_needs_flag: a change whose innovation stays within the measurement monitor's

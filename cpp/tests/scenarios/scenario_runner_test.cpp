@@ -213,7 +213,7 @@ TEST(ScenarioRunner, FloatControllerIsTheDoubleLawToFloatRounding) {
   EXPECT_EQ(adaptive.settings.at("scalar"), "float");
 }
 
-TEST(ScenarioRunner, UnknownScalarIsRejectedWithTheKnownOnes) {
+TEST(ScenarioRunner, UnknownScalarAndBiasRestartAreRejectedWithTheKnownOnes) {
   RunOptions options;
   options.scalar = "half";
   try {
@@ -221,6 +221,15 @@ TEST(ScenarioRunner, UnknownScalarIsRejectedWithTheKnownOnes) {
     FAIL();
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("unknown scalar 'half' (double, float)"), std::string::npos) << e.what();
+  }
+  options.scalar = "double";
+  options.estimator_bias_restart = "always";
+  try {
+    run_scenario(find_scenario("msd-servo"), options);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown bias restart 'always' (none, mean, estimate, both)"), std::string::npos)
+        << e.what();
   }
 }
 

@@ -18,6 +18,12 @@
 // the measurement monitor's flags, StateEstimatorSettings::model_bias_jump_needs_flag).
 // Measured in docs/results.md ("The model bias's change detector").
 //
+// After a jump, w's slow gain would take about 1 / gain updates to learn what the fast average
+// had not yet caught up with at the jump (the fast average is part way to the new error when
+// the band first sees it). With the running mean, w after a jump is the mean of the samples
+// since, counting the fast average as 1 / fast_gain of them: gain 1 / n at the n-th, until
+// 1 / n falls to the slow gain (StateEstimatorSettings::model_bias_running_mean).
+//
 // Allocation-free and noexcept: the controller's per-step state, as the other estimator state.
 #pragma once
 
@@ -33,24 +39,37 @@ class ModelBiasTracker {
   void reset(int n) noexcept {
     fast_.setZero(n);
     spread_.setZero(n);
+    since_jump_.setZero(n);
     updates_ = 0;
   }
 
   // One update of `bias` from this step's model error `sample` (its target: w -> sample); a
-  // coordinate jumps only where `may_jump` (one bool per coordinate) is set.
+  // coordinate jumps only where `may_jump` (one bool per coordinate) is set, and `jumped` says
+  // where it did. `running_mean`: the running mean after a jump (above).
   template <class Flags>
   void update(State& bias, const State& sample, const State& gain, const State& fast_gain, Scalar jump,
-              const Flags& may_jump) noexcept {
+              const Flags& may_jump, bool running_mean, Flags& jumped) noexcept {
     if (updates_ < kMaxUpdates) ++updates_;
     const Scalar count = Scalar(updates_);
     for (int i = 0; i < bias.size(); ++i) {
-      bias(i) += gain(i) * (sample(i) - bias(i));
+      jumped(i) = false;
+      Scalar bias_gain = gain(i);
+      if (since_jump_(i) > Scalar(0)) {
+        since_jump_(i) += Scalar(1);
+        bias_gain = std::fmax(bias_gain, Scalar(1) / since_jump_(i));
+        if (Scalar(1) / since_jump_(i) <= gain(i)) since_jump_(i) = Scalar(0);
+      }
+      bias(i) += bias_gain * (sample(i) - bias(i));
       if (!(fast_gain(i) > Scalar(0))) continue;
       fast_(i) += fast_gain(i) * (sample(i) - fast_(i));
       const Scalar apart = fast_(i) - bias(i);
       const bool warm = count * gain(i) >= Scalar(1);
       if (warm && apart * apart > jump * jump * spread_(i)) {
-        if (may_jump(i)) bias(i) = fast_(i);
+        if (may_jump(i)) {
+          bias(i) = fast_(i);
+          jumped(i) = true;
+          if (running_mean) since_jump_(i) = Scalar(1) / fast_gain(i);
+        }
       } else {
         const Scalar rate = std::fmax(gain(i), Scalar(1) / count);
         spread_(i) += rate * (apart * apart - spread_(i));
@@ -62,6 +81,7 @@ class ModelBiasTracker {
   static constexpr int kMaxUpdates = 1 << 30;
   State fast_;
   State spread_;
+  State since_jump_;  // samples in w's running mean since its last jump (0: none running)
   int updates_ = 0;
 };
 
