@@ -106,6 +106,18 @@ AntiWindupStrategy parse_anti_windup(const std::string& name) {
   if (name == "back-calculation") return AntiWindupStrategy::kBackCalculation;
   throw std::invalid_argument("unknown anti-windup strategy '" + name + "' (conditional, back-calculation)");
 }
+// What --bias-restart NAME restarts after a jump of the model bias (StateEstimatorSettings).
+struct BiasRestart {
+  bool running_mean = false;
+  bool estimate = false;
+};
+BiasRestart parse_bias_restart(const std::string& name) {
+  if (name == "none") return {false, false};
+  if (name == "mean") return {true, false};
+  if (name == "estimate") return {false, true};
+  if (name == "both") return {true, true};
+  throw std::invalid_argument("unknown bias restart '" + name + "' (none, mean, estimate, both)");
+}
 Quadrature parse_quadrature(const std::string& name) {
   if (name == "trapezoid") return Quadrature::kTrapezoid;
   if (name == "simpson") return Quadrature::kSimpson;
@@ -205,6 +217,7 @@ class AdaptiveLoop : public LoopController {
     s.derivative_filter_time = options.derivative_filter;
     s.anti_windup_strategy = parse_anti_windup(options.anti_windup);
     s.integral_form = parse_integral_form(options.integral_form);
+    const BiasRestart restart = parse_bias_restart(options.estimator_bias_restart);
     if (options.tracking_time_constant > 0.0) s.tracking_time_constant = options.tracking_time_constant;
     if (options.input_rate_limit > 0.0) s.input_rate_limit.setConstant(options.input_rate_limit);
     for (int i : sc.controlled) {
@@ -226,12 +239,8 @@ class AdaptiveLoop : public LoopController {
       for (int i : sc.controlled) s.estimator.model_bias_fast_gain(i) = options.estimator_model_bias_fast_gain;
       if (options.estimator_model_bias_jump > 0.0) s.estimator.model_bias_jump = options.estimator_model_bias_jump;
       s.estimator.model_bias_jump_needs_flag = options.estimator_bias_jump_needs_flag.value_or(false);
-      const std::string& restart = options.estimator_bias_restart;
-      if (restart != "none" && restart != "mean" && restart != "estimate" && restart != "both") {
-        throw std::invalid_argument("unknown bias restart '" + restart + "' (none, mean, estimate, both)");
-      }
-      s.estimator.model_bias_running_mean = restart == "mean" || restart == "both";
-      s.estimator.estimate_restart = restart == "estimate" || restart == "both";
+      s.estimator.model_bias_running_mean = restart.running_mean;
+      s.estimator.estimate_restart = restart.estimate;
       s.estimator.model_bias_from_measurements = options.estimator_bias_from_measurements;
       s.estimator.model_bias_clipped = options.estimator_bias_clipped.value_or(false);
       s.estimator.model_distrust_share = options.estimator_model_distrust_share;
