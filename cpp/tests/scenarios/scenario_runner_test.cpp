@@ -11,6 +11,7 @@
 #include <string>
 
 #include "closed_loop.hpp"
+#include "pinnpid/weight_file.hpp"
 
 namespace {
 
@@ -211,6 +212,48 @@ TEST(ScenarioRunner, FloatControllerIsTheDoubleLawToFloatRounding) {
     EXPECT_TRUE(adaptive.rows[k].iterations >= 1 && adaptive.rows[k].iterations <= 20) << "step " << k;
   }
   EXPECT_EQ(adaptive.settings.at("scalar"), "float");
+}
+
+// The float controller is compiled for the plant's committed architecture only. A weight file of
+// another one (here the committed msd model with one more neuron in its first hidden layer, its
+// weights 0: the same function, so its test vector still holds) runs in double, on the
+// runtime-sized network, and float refuses it naming the plant and the file.
+TEST(ScenarioRunner, FloatRefusesAnotherArchitectureWhichDoubleRuns) {
+  pinnpid::MlpWeights w = pinnpid::read_weight_file(std::string(PINNPID_SOURCE_DIR) + "/models/msd.pinn");
+  const auto inputs = static_cast<std::size_t>(w.layer_sizes[0]);
+  const auto hidden = static_cast<std::size_t>(w.layer_sizes[1]);
+  w.weights[0].insert(w.weights[0].end(), inputs, 0.0);
+  w.biases[0].push_back(0.0);
+  std::vector<double> next;
+  for (std::size_t row = 0; row < static_cast<std::size_t>(w.layer_sizes[2]); ++row) {
+    next.insert(next.end(), w.weights[1].begin() + static_cast<std::ptrdiff_t>(row * hidden),
+                w.weights[1].begin() + static_cast<std::ptrdiff_t>((row + 1) * hidden));
+    next.push_back(0.0);
+  }
+  w.weights[1] = next;
+  ++w.layer_sizes[1];
+  const std::string dir = std::string(PINNPID_BINARY_DIR) + "/scenario_test";
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/msd-one-neuron-wider.pinn";
+  pinnpid::write_weight_file(path, w);
+
+  const Scenario& sc = find_scenario("msd-servo");
+  RunOptions options;
+  options.model_path = path;
+  options.deterministic = true;
+  options.max_iterations = 5;
+  const RunResult in_double = run_scenario(sc, options);
+  ASSERT_GT(in_double.rows.size(), 1u);
+  for (std::size_t k = 0; k + 1 < in_double.rows.size(); ++k) ASSERT_TRUE(in_double.rows[k].input.allFinite()) << k;
+  options.scalar = "float";
+  try {
+    run_scenario(sc, options);
+    FAIL() << "float ran a model of another architecture";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("scalar float needs the architecture of plant msd's committed model; " + path),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 TEST(ScenarioRunner, UnknownScalarAndBiasRestartAreRejectedWithTheKnownOnes) {
