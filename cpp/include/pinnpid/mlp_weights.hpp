@@ -17,54 +17,10 @@
 #include <string>
 #include <vector>
 
+#include "pinnpid/detail/weight_checks.hpp"
+#include "pinnpid/weight_file_error.hpp"
+
 namespace pinnpid {
-
-enum class WeightFileErrorCode : int {
-  kCannotOpen,             // the file cannot be opened or read
-  kCannotWrite,            // the file cannot be created or written
-  kBadMagic,               // the first line is not the format's magic
-  kUnsupportedVersion,     // a format version this reader does not know
-  kTruncated,              // the file ends before its checksum line
-  kMalformed,              // a line, field, number or size that breaks the format or its rules
-  kChecksumMismatch,       // the content does not hash to the stored checksum
-  kNonFiniteWeight,        // a weight, bias, offset or scale is NaN or infinite
-  kUnsupportedActivation,  // an activation other than tanh
-  kSizeMismatch,           // the layer sizes differ from what the target network type has
-  kTestVectorFailed,       // the network does not reproduce the stored test vector
-};
-
-inline const char* to_string(WeightFileErrorCode code) noexcept {
-  switch (code) {
-    case WeightFileErrorCode::kCannotOpen: return "cannot open";
-    case WeightFileErrorCode::kCannotWrite: return "cannot write";
-    case WeightFileErrorCode::kBadMagic: return "bad magic";
-    case WeightFileErrorCode::kUnsupportedVersion: return "unsupported version";
-    case WeightFileErrorCode::kTruncated: return "truncated";
-    case WeightFileErrorCode::kMalformed: return "malformed";
-    case WeightFileErrorCode::kChecksumMismatch: return "checksum mismatch";
-    case WeightFileErrorCode::kNonFiniteWeight: return "non-finite weight";
-    case WeightFileErrorCode::kUnsupportedActivation: return "unsupported activation";
-    case WeightFileErrorCode::kSizeMismatch: return "size mismatch";
-    case WeightFileErrorCode::kTestVectorFailed: return "test vector failed";
-  }
-  return "unknown";
-}
-
-// Every rejection of weight data, from a file or from memory. what() is
-// "<kind>: <precise description>", e.g. "malformed: line 14: field 'input_scale': expected 7
-// numbers, got 6".
-class WeightFileError : public std::runtime_error {
- public:
-  WeightFileError(WeightFileErrorCode code, const std::string& detail)
-      : std::runtime_error(std::string(to_string(code)) + ": " + detail), code_(code), detail_(detail) {}
-  WeightFileErrorCode code() const noexcept { return code_; }
-  // The description without the "<kind>: " prefix.
-  const std::string& detail() const noexcept { return detail_; }
-
- private:
-  WeightFileErrorCode code_;
-  std::string detail_;
-};
 
 // One reference evaluation: the loader evaluates `input` and compares with the rest.
 struct MlpTestSample {
@@ -110,85 +66,18 @@ struct MlpWeights {
   int hidden_layers() const { return layer_sizes.size() < 2 ? 0 : static_cast<int>(layer_sizes.size()) - 2; }
 };
 
-namespace weights_detail {
-
-// Numbers in messages: enough digits to see what went wrong, unlike std::to_string's %f.
-inline std::string number(double value) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.10g", value);
-  return text;
-}
-
-inline std::string join_sizes(const std::vector<int>& sizes) {
-  std::string text;
-  for (std::size_t i = 0; i < sizes.size(); ++i) {
-    if (i > 0) text += '-';
-    text += std::to_string(sizes[i]);
-  }
-  return text.empty() ? "(none)" : text;
-}
-
-inline void require_size(const std::vector<double>& values, std::size_t expected, const std::string& field) {
-  if (values.size() != expected) {
-    throw WeightFileError(WeightFileErrorCode::kMalformed, field + " has " + std::to_string(values.size()) +
-                                                               " entries, expected " + std::to_string(expected));
-  }
-}
-
-inline void require_finite_parameters(const std::vector<double>& values, const std::string& field) {
-  for (std::size_t i = 0; i < values.size(); ++i) {
-    if (!std::isfinite(values[i])) {
-      throw WeightFileError(WeightFileErrorCode::kNonFiniteWeight,
-                            field + "[" + std::to_string(i) + "] is " + number(values[i]));
-    }
-  }
-}
-
-inline void require_finite(double value, const std::string& field) {
-  if (!std::isfinite(value)) {
-    throw WeightFileError(WeightFileErrorCode::kMalformed, field + " is " + number(value));
-  }
-}
-
-inline void require_box(const std::vector<double>& lower, const std::vector<double>& upper, const std::string& name) {
-  if (lower.size() != upper.size()) {
-    throw WeightFileError(WeightFileErrorCode::kMalformed, name + "_lower has " + std::to_string(lower.size()) +
-                                                               " entries but " + name + "_upper has " +
-                                                               std::to_string(upper.size()));
-  }
-  for (std::size_t i = 0; i < lower.size(); ++i) {
-    require_finite(lower[i], name + "_lower[" + std::to_string(i) + "]");
-    require_finite(upper[i], name + "_upper[" + std::to_string(i) + "]");
-    if (!(lower[i] <= upper[i])) {
-      throw WeightFileError(WeightFileErrorCode::kMalformed,
-                            name + " box is empty in entry " + std::to_string(i) + ": lower " +
-                                number(lower[i]) + " > upper " + number(upper[i]));
-    }
-  }
-}
-
-inline bool is_token(const std::string& text) {
-  if (text.empty()) return false;
-  for (const char c : text) {
-    if (c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\v' || c == '\f') return false;
-  }
-  return true;
-}
-
-}  // namespace weights_detail
-
 // Throws WeightFileError unless `w` is a complete, consistent, finite tanh MLP description:
 // kUnsupportedActivation, kNonFiniteWeight (any weight, bias, offset, scale) or kMalformed
 // (everything else: sizes, metadata, boxes, test vector shape or non-finite reference values).
 inline void validate_weights(const MlpWeights& w) {
-  using weights_detail::require_size;
+  using detail::require_size;
   using Code = WeightFileErrorCode;
   if (w.activation != "tanh") {
     throw WeightFileError(Code::kUnsupportedActivation,
                           "activation '" + w.activation + "' is not supported (only 'tanh')");
   }
   if (w.layer_sizes.size() < 3) {
-    throw WeightFileError(Code::kMalformed, "layer sizes " + weights_detail::join_sizes(w.layer_sizes) +
+    throw WeightFileError(Code::kMalformed, "layer sizes " + detail::join_sizes(w.layer_sizes) +
                                                 " need an input, at least one hidden layer and an output");
   }
   for (std::size_t i = 0; i < w.layer_sizes.size(); ++i) {
@@ -199,7 +88,7 @@ inline void validate_weights(const MlpWeights& w) {
   }
   const std::size_t layer_count = w.layer_sizes.size() - 1;
   if (w.weights.size() != layer_count || w.biases.size() != layer_count) {
-    throw WeightFileError(Code::kMalformed, "layer sizes " + weights_detail::join_sizes(w.layer_sizes) + " need " +
+    throw WeightFileError(Code::kMalformed, "layer sizes " + detail::join_sizes(w.layer_sizes) + " need " +
                                                 std::to_string(layer_count) + " weight matrices and bias vectors, got " +
                                                 std::to_string(w.weights.size()) + " and " +
                                                 std::to_string(w.biases.size()));
@@ -210,8 +99,8 @@ inline void validate_weights(const MlpWeights& w) {
     const std::string name = "layer " + std::to_string(l);
     require_size(w.weights[l], rows * cols, name + " weight");
     require_size(w.biases[l], rows, name + " bias");
-    weights_detail::require_finite_parameters(w.weights[l], name + " weight");
-    weights_detail::require_finite_parameters(w.biases[l], name + " bias");
+    detail::require_finite_parameters(w.weights[l], name + " weight");
+    detail::require_finite_parameters(w.biases[l], name + " bias");
   }
   const auto in = static_cast<std::size_t>(w.input_size());
   const auto out = static_cast<std::size_t>(w.output_size());
@@ -219,10 +108,10 @@ inline void validate_weights(const MlpWeights& w) {
   require_size(w.input_scale, in, "input_scale");
   require_size(w.output_offset, out, "output_offset");
   require_size(w.output_scale, out, "output_scale");
-  weights_detail::require_finite_parameters(w.input_offset, "input_offset");
-  weights_detail::require_finite_parameters(w.input_scale, "input_scale");
-  weights_detail::require_finite_parameters(w.output_offset, "output_offset");
-  weights_detail::require_finite_parameters(w.output_scale, "output_scale");
+  detail::require_finite_parameters(w.input_offset, "input_offset");
+  detail::require_finite_parameters(w.input_scale, "input_scale");
+  detail::require_finite_parameters(w.output_offset, "output_offset");
+  detail::require_finite_parameters(w.output_scale, "output_scale");
   if (w.output_form == OutputForm::kInitialStateResidual && in < 1 + out) {
     throw WeightFileError(Code::kMalformed, "output form initial_state_residual needs input size >= 1 + output size (" +
                                                 std::to_string(1 + out) + "), got " + std::to_string(in));
@@ -230,7 +119,7 @@ inline void validate_weights(const MlpWeights& w) {
   if (w.output_form != OutputForm::kPlain && w.output_form != OutputForm::kInitialStateResidual) {
     throw WeightFileError(Code::kMalformed, "unknown output form " + std::to_string(static_cast<int>(w.output_form)));
   }
-  if (!weights_detail::is_token(w.plant)) {
+  if (!detail::is_token(w.plant)) {
     throw WeightFileError(Code::kMalformed, "plant name '" + w.plant + "' must be one non-empty word");
   }
   if (w.trained_scalar != "float32" && w.trained_scalar != "float64") {
@@ -240,14 +129,14 @@ inline void validate_weights(const MlpWeights& w) {
   if (w.description.find_first_of("\r\n") != std::string::npos) {
     throw WeightFileError(Code::kMalformed, "description must be a single line");
   }
-  weights_detail::require_finite(w.dt, "dt");
-  weights_detail::require_finite(w.t_max, "t_max");
+  detail::require_finite(w.dt, "dt");
+  detail::require_finite(w.t_max, "t_max");
   if (!(w.dt >= 0.0 && w.t_max >= w.dt)) {
-    throw WeightFileError(Code::kMalformed, "need 0 <= dt <= t_max, got dt " + weights_detail::number(w.dt) + ", t_max " +
-                                                weights_detail::number(w.t_max));
+    throw WeightFileError(Code::kMalformed, "need 0 <= dt <= t_max, got dt " + detail::number(w.dt) + ", t_max " +
+                                                detail::number(w.t_max));
   }
-  weights_detail::require_box(w.state_lower, w.state_upper, "state");
-  weights_detail::require_box(w.input_lower, w.input_upper, "input");
+  detail::require_box(w.state_lower, w.state_upper, "state");
+  detail::require_box(w.input_lower, w.input_upper, "input");
   const std::size_t boxed = w.state_lower.size() + w.input_lower.size();
   if (boxed > 0 && 1 + boxed != in) {
     throw WeightFileError(Code::kMalformed, "state box (" + std::to_string(w.state_lower.size()) +
@@ -265,7 +154,7 @@ inline void validate_weights(const MlpWeights& w) {
     require_size(sample.jacobian, out * in, name + " jacobian");
     for (const auto* values : {&sample.input, &sample.output, &sample.jacobian}) {
       for (std::size_t i = 0; i < values->size(); ++i) {
-        weights_detail::require_finite((*values)[i], name + " value " + std::to_string(i));
+        detail::require_finite((*values)[i], name + " value " + std::to_string(i));
       }
     }
   }
@@ -288,8 +177,8 @@ inline std::vector<double> flat_parameters(const MlpWeights& w) {
 inline void require_layer_sizes(const MlpWeights& w, const std::vector<int>& expected, const std::string& network) {
   if (w.layer_sizes != expected) {
     throw WeightFileError(WeightFileErrorCode::kSizeMismatch,
-                          network + " expects layer sizes " + weights_detail::join_sizes(expected) +
-                              ", the weights have " + weights_detail::join_sizes(w.layer_sizes));
+                          network + " expects layer sizes " + detail::join_sizes(expected) +
+                              ", the weights have " + detail::join_sizes(w.layer_sizes));
   }
 }
 
@@ -310,8 +199,8 @@ void check_test_vector(const MlpWeights& w, double tolerance, const char* scalar
       const double error = test_vector_entry_error(got, expected);
       if (error > worst || worst_entry.empty()) {
         worst = error;
-        worst_entry = "sample " + std::to_string(k) + " " + entry + ": got " + weights_detail::number(got) +
-                      ", expected " + weights_detail::number(expected);
+        worst_entry = "sample " + std::to_string(k) + " " + entry + ": got " + detail::number(got) +
+                      ", expected " + detail::number(expected);
       }
     };
     for (std::size_t i = 0; i < out; ++i) consider(y[i], sample.output[i], "output[" + std::to_string(i) + "]");

@@ -106,7 +106,7 @@ struct PinnModel {
 template <class Net>
 PinnModel<Net> load_pinn_model(const std::string& path) {
   const MlpWeights weights = read_weight_file(path);
-  return weight_file_detail::with_path(path, [&] { return PinnModel<Net>::from_weights(weights); });
+  return detail::with_path(path, [&] { return PinnModel<Net>::from_weights(weights); });
 }
 #endif
 

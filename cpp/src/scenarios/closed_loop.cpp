@@ -128,7 +128,7 @@ Quadrature parse_quadrature(const std::string& name) {
 // its state and input sizes, its name and its interval.
 template <class Net>
 PinnModel<Net> load_for(const MlpWeights& weights, const std::string& path, const Scenario& sc) {
-  PinnModel<Net> model = weight_file_detail::with_path(path, [&] { return PinnModel<Net>::from_weights(weights); });
+  PinnModel<Net> model = detail::with_path(path, [&] { return PinnModel<Net>::from_weights(weights); });
   if (model.state_size() != sc.state_size() || model.input_size() != sc.input_size()) {
     throw std::invalid_argument("model " + path + " has " + std::to_string(model.state_size()) + " states and " +
                                 std::to_string(model.input_size()) + " inputs; scenario " + sc.name + "'s plant has " +

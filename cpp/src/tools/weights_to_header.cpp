@@ -246,7 +246,7 @@ int main(int argc, char** argv) {
         throw pinnpid::WeightFileError(pinnpid::WeightFileErrorCode::kSizeMismatch,
                                        options.input_path +
                                            ": the fixed-size Mlp needs hidden layers of equal width, got " +
-                                           pinnpid::weights_detail::join_sizes(weights.layer_sizes));
+                                           pinnpid::detail::join_sizes(weights.layer_sizes));
       }
     }
     // The same evaluation code as the generated Mlp, in the scalar the header will use.
