@@ -229,7 +229,6 @@ class BodyParser {
   std::vector<std::string_view> tokens_;
 };
 
-
 // Rethrows with the file name in front of the description, keeping the code.
 template <typename F>
 auto with_path(const std::string& path, F&& f) -> decltype(f()) {
