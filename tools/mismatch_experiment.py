@@ -4,6 +4,7 @@
     PYTHONPATH=build/python .venv/bin/python tools/mismatch_experiment.py [--plants manipulator,dc-motor,two-tank]
         [--out results/mismatch] [--jobs 2] [--adam-iters 6000] [--sizes 200,2000,20000]
         [--lam-measured 0.1,0.01,0.001] [--batch N] [--dtype float64|float32] [--figures DIR] [--online-only]
+        [--set KEY=VALUE ...]
     PYTHONPATH=build/python .venv/bin/python tools/mismatch_experiment.py --weight-table docs/mismatch.md
 
 For each plant (MISMATCH below: one place per plant) the "real" plant differs from the nominal model
@@ -58,6 +59,9 @@ import numpy as np
 import pinnpid
 from pinnpid.train.config import physics_weight_for_intervals
 from pinnpid.train.metrics import measured_self_loop_mae
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from control_bars import parse_value  # noqa: E402  (the tool beside this one: --set as it takes them)
 
 NOISE = 0.03              # multiplicative sensor noise on the measured data, as the scenarios' noise
 SAMPLES_PER_INTERVAL = 4  # the log samples the state 4 times per control interval
@@ -330,7 +334,16 @@ def loop_metrics(result: dict) -> dict:
             "late_error": float(np.mean([e for c in coordinates for e in c["late_error"]]))}
 
 
+# --set KEY=VALUE: run_scenario keys for every run of the adaptive controller with the
+# `offset-free` preset (a key a run already names keeps its own value). A probe of another
+# default: the evaluations are recomputed under their new digest, so give it --out on a copy of
+# the cache, or the next run without --set recomputes them again.
+OFFSET_FREE_OPTIONS: dict = {}
+
+
 def closed_loop(case: Mismatch, controller: str, **options) -> dict:
+    if controller == "adaptive" and options.get("preset", "offset-free") == "offset-free":
+        options = {**OFFSET_FREE_OPTIONS, **options}
     return pinnpid.run_scenario(case.scenario, controller, deterministic=True,
                                 max_iterations=CLOSED_LOOP_ITERATIONS, **options)
 
@@ -781,9 +794,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--online-only", action="store_true", help="only the online mismatch (item 3)")
     parser.add_argument("--lam-measured", default=",".join(f"{lam:g}" for lam in DEFAULT_LAMS),
                         help="physics weights of the data + physics models, comma-separated (the loss balance)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="run_scenario keys for the adaptive controller's offset-free runs (a probe: "
+                             "with --out on a copy of the cache)")
     parser.add_argument("--weight-table", metavar="PAGE",
                         help="print the physics-weight comparison over the tables of PAGE (docs/mismatch.md), run nothing")
     args = parser.parse_args(argv)
+    OFFSET_FREE_OPTIONS.update({key: parse_value(value) for key, _, value in (item.partition("=") for item in args.set)})
     if args.weight_table:
         print(physics_weight_table(Path(args.weight_table).read_text()), end="")
         return 0

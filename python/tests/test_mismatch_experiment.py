@@ -247,3 +247,21 @@ def test_the_distrust_comparison_runs_every_cached_model_without_and_with_the_sh
     assert iae > 0 and tv > 0 and iae_distrust > 0 and tv_distrust > 0
     # Printed to 3 significant digits (0.5 % each) and the ratio to 2 decimals.
     assert ratio == pytest.approx(iae_distrust / iae, rel=0.011, abs=0.006)
+
+
+def test_set_keys_reach_only_the_adaptive_controllers_offset_free_runs(monkeypatch) -> None:
+    # --set probes another default: it must reach the runs that use the preset, leave `paper` and
+    # the fixed PIDs as they are, and never override a key a run names itself (the online rows).
+    calls = []
+    monkeypatch.setattr(mismatch.pinnpid, "run_scenario", lambda scenario, controller, **options: calls.append(
+        (controller, options)))
+    monkeypatch.setattr(mismatch, "OFFSET_FREE_OPTIONS", {"bias_restart": "mean", "scalar": "float"})
+    mismatch.closed_loop(MSD, "adaptive")
+    mismatch.closed_loop(MSD, "adaptive", preset="offset-free", bias_restart="both")
+    mismatch.closed_loop(MSD, "adaptive", preset="paper")
+    mismatch.closed_loop(MSD, "fixed")
+    (_, default), (_, named), (_, paper), (_, fixed) = calls
+    assert default["bias_restart"] == "mean" and default["scalar"] == "float"
+    assert named["bias_restart"] == "both" and named["scalar"] == "float"
+    assert "bias_restart" not in paper and "scalar" not in paper
+    assert "bias_restart" not in fixed and "scalar" not in fixed
