@@ -10,10 +10,8 @@
 #error "pinnpid/mlp_weights.hpp needs exceptions; without them use Mlp::assign_parameters"
 #endif
 
-#include <cmath>
 #include <cstddef>
 #include <cstdio>
-#include <stdexcept>
 #include <string>
 #include <vector>
 
