@@ -41,6 +41,7 @@
 #include "pinnpid/detail/duration_history.hpp"
 #include "pinnpid/detail/horizon_problem.hpp"
 #include "pinnpid/detail/input_saturation.hpp"
+#include "pinnpid/detail/interference_reserve.hpp"
 #include "pinnpid/detail/model_bias_tracker.hpp"
 #include "pinnpid/detail/model_distrust.hpp"
 #include "pinnpid/detail/projected_lbfgs.hpp"
@@ -221,7 +222,7 @@ class AdaptivePid {
     for (int k = 0; k < kCalibrationSteps; ++k) step(measured, reference);
     calibrating_ = false;
     settings_.max_iterations = iterations;
-    interference_ns_ = 0;
+    interference_.clear();
     reset();
   }
 
@@ -901,7 +902,10 @@ class AdaptivePid {
         const std::int64_t iteration_estimate = iteration_ns_.median();
         const std::int64_t final_estimate = final_measured_ ? final_ns_.median() : iteration_estimate;
         const std::int64_t typical = iteration_estimate + final_estimate;
-        const std::int64_t interference = interference_ns_ < typical ? interference_ns_ : typical;
+        // At most a quarter of the budget: where interrupts cost more than that, no reserve
+        // keeps the deadline, and the optimiser keeps three quarters of its time.
+        const std::int64_t reserve = interference_.reserve();
+        const std::int64_t interference = reserve < budget_ns / 4 ? reserve : budget_ns / 4;
         const double need = grow * static_cast<double>(typical) + static_cast<double>(interference);
         if (!calibrating_ && static_cast<double>(before - start_ns) + need > static_cast<double>(budget_ns)) {
           out.termination = Termination::kBudgetExhausted;
@@ -923,7 +927,7 @@ class AdaptivePid {
         }
         const auto outcome = lbfgs_.tell(c, gradient_, evaluated, settings_.gain_tolerance);
         parameters_ = lbfgs_.point();
-        if (timed) record(iteration_ns_, final_ns_, settings_.clock.now() - before);
+        if (timed) record(iteration_ns_, settings_.clock.now() - before);
         if (outcome == Lbfgs::Outcome::kConverged) {
           ++iteration;
           out.termination = Termination::kConverged;
@@ -937,7 +941,7 @@ class AdaptivePid {
         break;
       }
       const Scalar change = adam_update();
-      if (timed) record(iteration_ns_, final_ns_, settings_.clock.now() - before);
+      if (timed) record(iteration_ns_, settings_.clock.now() - before);
       if (change < settings_.gain_tolerance) {
         ++iteration;
         out.termination = Termination::kConverged;
@@ -953,7 +957,7 @@ class AdaptivePid {
     InputVector output;
     problem_.pid_output(problem_.gains_of(parameters_.data(), 0), problem_.initial_error_vector(), output);
     if (timed) {
-      record(final_ns_, iteration_ns_, settings_.clock.now() - before_final);
+      record(final_ns_, settings_.clock.now() - before_final);
       final_measured_ = true;
     }
     bool prediction_finite = std::isfinite(static_cast<double>(c)) && output.allFinite();
@@ -1060,23 +1064,12 @@ class AdaptivePid {
   void shrink_estimates() noexcept {
     iteration_ns_.shrink();
     final_ns_.shrink();
-    interference_ns_ -= interference_ns_ / 8;
+    interference_.shrink();
   }
 
-  // Records a duration, and the interference reserve: the largest recent excess of a duration
-  // over its median (an interrupt or timer tick landing in it; measured sizes in
-  // docs/cpp-api.md). A multiplicative margin cannot cover such an additive delay when an
-  // iteration is short beside it. The reserve is forgotten linearly, by 1/128 of the measured
-  // time, so that it spans several tick periods; it is capped at the typical iteration plus
-  // final evaluation where it is used, so that one preempted iteration can cost a few later
-  // iterations but never starve the optimiser.
-  void record(detail::DurationHistory& history, const detail::DurationHistory& other, std::int64_t value) noexcept {
-    const std::int64_t median = history.median();
-    const std::int64_t forgotten = interference_ns_ - value / 128;
-    interference_ns_ = forgotten > 0 ? forgotten : 0;
-    if (median > 0 && value - median > interference_ns_) interference_ns_ = value - median;
-    const std::int64_t cap = median + (other.median() > 0 ? other.median() : median);
-    if (interference_ns_ > cap) interference_ns_ = cap;
+  // Records a duration, and its excess over the median of its kind for the interrupt reserve.
+  void record(detail::DurationHistory& history, std::int64_t value) noexcept {
+    interference_.record(value, history.settled() ? history.median() : 0);
     history.add(value);
   }
 
@@ -1131,7 +1124,7 @@ class AdaptivePid {
   Lbfgs lbfgs_;
   detail::DurationHistory iteration_ns_;
   detail::DurationHistory final_ns_;
-  std::int64_t interference_ns_ = 0;
+  detail::InterferenceReserve interference_;
   bool calibrating_ = false;
   static constexpr int kCalibrationSteps = 3;
   static constexpr int kCalibrationIterations = 9;

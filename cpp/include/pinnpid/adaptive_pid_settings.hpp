@@ -436,9 +436,10 @@ struct AdaptivePidSettings {
   // ---- the time budget -----------------------------------------------------------------------
   // step() returns within budget_us microseconds of its start: before each iteration it
   // estimates the cost of that iteration plus the final evaluation (each the median of the
-  // last 8 measured, times 1 + budget_margin, plus a reserve for interrupts: the largest recent
-  // excess of a measured duration over its median, capped at one iteration plus the final
-  // evaluation) and stops if they would overrun. Only preemption during an iteration can make a step overrun. 0: 10 % of dt.
+  // last 8 measured, times 1 + budget_margin, plus a reserve for interrupts: the second-largest
+  // recent excess of a measured duration over its median, capped at a quarter of the budget)
+  // and stops if they would overrun. Only an interrupt longer than the reserve, or a
+  // preemption, during the last iteration can make a step overrun. 0: 10 % of dt.
   double budget_us = 0.0;
   double budget_margin = 0.25;
   // Deterministic mode: the clock is never read; only max_iterations and gain_tolerance stop

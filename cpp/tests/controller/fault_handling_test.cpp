@@ -337,6 +337,8 @@ TEST(AdaptivePidDeterminism, IterationCapGivesBitIdenticalRuns) {
 std::int64_t simulated_ns = 0;
 long evaluations = 0;
 long spike_at = -1;  // this evaluation takes 10 ms more (a preemption)
+std::int64_t tick_period_ns = 0;  // > 0: an interrupt of tick_ns lands once in every such period
+std::int64_t tick_ns = 0;
 std::int64_t read_simulated(void*) noexcept { return simulated_ns; }
 
 struct SlowManipulator {
@@ -349,7 +351,11 @@ struct SlowManipulator {
   using Jacobian = Net::Jacobian;
   using Workspace = Net::Workspace;
   const Net* net;
-  static void advance() noexcept { simulated_ns += ++evaluations == spike_at ? 10'005'000 : 5000; }
+  static void advance() noexcept {
+    const std::int64_t before = simulated_ns;
+    simulated_ns += ++evaluations == spike_at ? 10'005'000 : 5000;
+    if (tick_period_ns > 0 && simulated_ns / tick_period_ns != before / tick_period_ns) simulated_ns += tick_ns;
+  }
   void forward(const Input& z, Output& y, Workspace& ws) const noexcept {
     advance();
     net->forward(z, y, ws);
@@ -390,9 +396,9 @@ TEST(AdaptivePidBudget, InjectedClockStopsBeforeTheBudget) {
 }
 
 // One preempted iteration (10 ms in a 2 ms budget) overruns its own step, but must not stop the
-// optimiser in later steps: the interrupt reserve it leaves is capped at one iteration plus
-// the final evaluation (200 us here), so later steps lose at most two of their 19 iterations,
-// and it is forgotten within 1/128 of the measured time (200 us after 25.6 ms: 13 steps).
+// optimiser in later steps: the interrupt reserve is the second-largest recent excess of a
+// duration over its median, so a delay that happens once leaves none, and every later step
+// runs its 19 iterations.
 TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
   const SlowManipulator model{&manipulator_model().net};
   const auto settings = simulated_clock_settings();
@@ -404,15 +410,42 @@ TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
     counts.push_back(controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero()).iterations);
   }
   spike_at = -1;
-  for (int k = 2; k < 20; ++k) {
-    EXPECT_GE(counts[static_cast<std::size_t>(k)], 17) << "step " << k;
-    if (k >= 16) {
-      EXPECT_EQ(counts[static_cast<std::size_t>(k)], 19) << "step " << k;
-    }
-  }
   std::printf("iterations per step after the preempted one:");
   for (std::size_t k = 1; k < counts.size(); ++k) std::printf(" %d", counts[k]);
   std::printf("\n");
+  for (int k = 2; k < 20; ++k) EXPECT_EQ(counts[static_cast<std::size_t>(k)], 19) << "step " << k;
+}
+
+// Interrupts that repeat (300 us once per simulated ms, three times an iteration of 100 us, as a
+// 40-70 us timer tick is against a 9 us MSD iteration on the test machine) are what the reserve
+// is for: once two have been measured, every step ends inside its 2 ms budget wherever the next
+// tick lands, and the reserve costs at most a quarter of the budget.
+TEST(AdaptivePidBudget, RepeatedInterruptsAreReservedFor) {
+  const SlowManipulator model{&manipulator_model().net};
+  auto settings = simulated_clock_settings();
+  // The default margin: the reserve is forgotten a little between ticks (1/128 of the measured
+  // time), and the 25 % on the estimates covers that.
+  settings.budget_margin = 0.25;
+  pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
+  evaluations = 0;
+  tick_period_ns = 1'000'000;
+  tick_ns = 300'000;
+  double worst = 0.0;
+  int fewest = settings.max_iterations;
+  for (int k = 0; k < 200; ++k) {
+    // Steps start at varied phases of the tick, as a control loop's do.
+    simulated_ns += 37'000;
+    const auto& result = controller.step(Eigen::Vector4d(-2.0, 1.5, 0.0, 0.0), Eigen::Vector4d::Zero());
+    if (k < 3) continue;
+    worst = std::max(worst, result.compute_us);
+    fewest = std::min(fewest, result.iterations);
+  }
+  tick_period_ns = 0;
+  std::printf("300 us interrupt every 1 ms: longest step %.0f us of 2000, fewest iterations %d\n", worst, fewest);
+  EXPECT_LE(worst, settings.budget_us);
+  // The reserve is capped at a quarter of the budget (500 us): with two ticks (600 us) and the
+  // estimate of an iteration and the final evaluation (250 us), iterations start until 650 us.
+  EXPECT_GE(fewest, 7);
 }
 
 // A stale estimate (the only sample is a 10 ms first iteration, as a cold start or a stall can

@@ -10,10 +10,11 @@
 // A run that misses a bound is run once more, and the scenario passes if either run meets both:
 // the guest cannot see when the host preempts its virtual CPU (this VM accounts no steal time:
 // /proc/stat's steal column stays put while runs measure wall p99 of 2-4 B), so such a stall
-// counts as thread CPU time too. Measured in a noisy hour: 3 of ~290 runs missed (msd-servo at
-// 0.5 ms, thread CPU p99 up to 1.056 B); 8 runs of the code before the state estimator in the
-// same hour reached 1.048 B. An overrun of the controller itself repeats in every run and still
-// fails.
+// counts as thread CPU time too. An overrun of the controller itself repeats in every run and
+// still fails: in a CI run (stop 48's code) four scenarios at 0.5 ms missed twice, thread CPU p99
+// up to 1.104 B, because the interrupt reserve was capped at one iteration plus the final
+// evaluation (~15 us on the MSD) while the machine's ticks cost 40-120 us. With the reserve of
+// docs/cpp-api.md ("Time budget") every scenario's p99 stayed below 1 B in three local runs.
 #include <gtest/gtest.h>
 
 #include <cstdio>

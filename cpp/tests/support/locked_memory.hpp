@@ -1,5 +1,6 @@
 // For the timing tests: memory locked where the process may (root or CAP_IPC_LOCK), so that page
-// faults do not land in the measurement. Include in one translation unit of a timing test binary.
+// faults do not land in the measurement, and the machine's interrupt profile printed first.
+// Include in one translation unit of a timing test binary.
 // Not SCHED_FIFO: a busy real-time task here is throttled by the kernel's RT bandwidth limit
 // (sched_rt_runtime_us), measured as 50-60 ms stalls once a second.
 #pragma once
@@ -9,6 +10,8 @@
 
 #include <cstdio>
 
+#include "support/interrupt_profile.hpp"
+
 namespace pinnpid_test {
 
 class LockedMemoryEnvironment : public ::testing::Environment {
@@ -16,6 +19,7 @@ class LockedMemoryEnvironment : public ::testing::Environment {
   void SetUp() override {
     const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
     std::printf("timing tests run with memory %s\n", locked ? "locked" : "not locked");
+    print_interrupt_profile();
   }
 };
 

@@ -17,15 +17,22 @@ class DurationHistory {
   // every iteration from then on and the estimate would never be refreshed.
   std::int64_t median() const noexcept { return median_; }
 
+  // Whether most samples were measured since the last shrink(), so that the median lies between
+  // two measured durations: only then is a duration's excess over it an interrupt, not an
+  // artefact of the shrinking (the interrupt reserve reads only such excesses).
+  bool settled() const noexcept { return fresh_ > kSize / 2; }
+
   void add(std::int64_t duration_ns) noexcept {
     samples_[static_cast<std::size_t>(slot_)] = duration_ns;
     slot_ = (slot_ + 1) % kSize;
+    if (fresh_ < kSize) ++fresh_;
     update_median();
   }
 
   // Every sample times 7/8 (the budget's remedy for a stale estimate).
   void shrink() noexcept {
     for (std::int64_t& value : samples_) value -= value / 8;
+    fresh_ = 0;
     update_median();
   }
 
@@ -49,6 +56,7 @@ class DurationHistory {
 
   std::array<std::int64_t, kSize> samples_{};
   int slot_ = 0;
+  int fresh_ = 0;  // samples added since the last shrink(), at most kSize
   std::int64_t median_ = 0;
 };
 
