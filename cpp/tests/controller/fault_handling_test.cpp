@@ -416,14 +416,14 @@ TEST(AdaptivePidBudget, OnePreemptedIterationDoesNotStarveLaterSteps) {
   for (int k = 2; k < 20; ++k) EXPECT_EQ(counts[static_cast<std::size_t>(k)], 19) << "step " << k;
 }
 
-// Interrupts that repeat (300 us once per simulated ms, three times an iteration of 100 us, as a
-// 40-70 us timer tick is against a 9 us MSD iteration on the test machine) are what the reserve
-// is for: once two have been measured, every step ends inside its 2 ms budget wherever the next
-// tick lands, and the reserve costs at most a quarter of the budget.
+// Interrupts that repeat are what the reserve is for: 300 us once per simulated ms, three times
+// an iteration of 100 us (as the test machine's 40-120 us timer ticks are against a 9 us MSD
+// iteration). Once two have been measured, every step ends inside its 2 ms budget wherever the
+// next tick lands, and the reserve costs at most a quarter of the budget.
 TEST(AdaptivePidBudget, RepeatedInterruptsAreReservedFor) {
   const SlowManipulator model{&manipulator_model().net};
   auto settings = simulated_clock_settings();
-  // The default margin: the reserve is forgotten a little between ticks (1/128 of the measured
+  // The default margin: the reserve is forgotten a little between ticks (1/1024 of the measured
   // time), and the 25 % on the estimates covers that.
   settings.budget_margin = 0.25;
   pinnpid::AdaptivePid<SlowManipulator> controller(model, settings);
