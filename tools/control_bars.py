@@ -282,6 +282,11 @@ def parse_value(text: str) -> Any:
     return values[0] if len(values) == 1 else tuple(values)
 
 
+def parse_settings(items: list[str]) -> dict[str, Any]:
+    """--set KEY=VALUE items (as every tool beside this one takes them) as run_scenario keys."""
+    return {key: parse_value(value) for key, _, value in (item.partition("=") for item in items)}
+
+
 def write_mpc_baselines(path: str, cases: list[Case], seed: int | None) -> int:
     """--write-mpc-baselines: a build without the Ipopt baselines stores none (its bars skip)."""
     baselines = MpcBaselines(module_fingerprint())
@@ -328,10 +333,7 @@ def main() -> int:
                 runs[label] = json.load(f)
         print(markdown_table(runs, args.detail))
         return 0
-    adaptive = dict(ADAPTIVE)
-    for item in args.set:
-        key, _, value = item.partition("=")
-        adaptive[key] = parse_value(value)
+    adaptive = {**ADAPTIVE, **parse_settings(args.set)}
     cases = [c for c in CASES if not args.case or any(s in c.label for s in args.case)]
     if args.write_mpc_baselines:
         return write_mpc_baselines(args.write_mpc_baselines, cases, args.seed)

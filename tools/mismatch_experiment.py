@@ -61,7 +61,7 @@ from pinnpid.train.config import physics_weight_for_intervals
 from pinnpid.train.metrics import measured_self_loop_mae
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from control_bars import parse_value  # noqa: E402  (the tool beside this one: --set as it takes them)
+from control_bars import parse_settings  # noqa: E402  (the tool beside this one: --set as it takes them)
 
 NOISE = 0.03              # multiplicative sensor noise on the measured data, as the scenarios' noise
 SAMPLES_PER_INTERVAL = 4  # the log samples the state 4 times per control interval
@@ -800,7 +800,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weight-table", metavar="PAGE",
                         help="print the physics-weight comparison over the tables of PAGE (docs/mismatch.md), run nothing")
     args = parser.parse_args(argv)
-    OFFSET_FREE_OPTIONS.update({key: parse_value(value) for key, _, value in (item.partition("=") for item in args.set)})
+    OFFSET_FREE_OPTIONS.update(parse_settings(args.set))
     if args.weight_table:
         print(physics_weight_table(Path(args.weight_table).read_text()), end="")
         return 0

@@ -28,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from control_bars import parse_value, pinnpid  # noqa: E402  (the tool beside this one; it checks the import)
+from control_bars import parse_settings, pinnpid  # noqa: E402  (the tool beside this one; it checks the import)
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="run_scenario keys for the adaptive controller")
     args = parser.parse_args(argv)
-    options = {key: parse_value(value) for key, _, value in (item.partition("=") for item in args.set)}
+    options = parse_settings(args.set)
     rows = [seed_row(args.scenario, seed, args.window, args.deterministic, options)
             for seed in tqdm(parse_seeds(args.seeds), desc=args.scenario, leave=False)]
     print(f"{args.scenario}, settings {options or 'defaults'}, last {args.window:g} s")
